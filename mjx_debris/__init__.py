@@ -15,3 +15,18 @@ def _append_xla_flag(flag: str) -> None:
 
 
 _append_xla_flag(CPU_FLAG)
+
+
+def _warn_if_too_late() -> None:
+    import warnings
+
+    from jax._src import xla_bridge
+
+    started = getattr(xla_bridge, "backends_are_initialized", lambda: False)()
+    if started and "--xla_cpu_use_fusion_emitters=false" in os.environ["XLA_FLAGS"]:
+        warnings.warn("mjx_debris was imported after JAX started a backend, so XLA_FLAGS "
+                      f"{CPU_FLAG} is not in effect: on CPU, mjx.step will be ~800x slower. "
+                      "Import mjx_debris before running any JAX computation.", stacklevel=3)
+
+
+_warn_if_too_late()

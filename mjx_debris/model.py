@@ -32,7 +32,7 @@ class ModelConfig:
     base_size: float = 1.0  # edge of the cubic spacecraft base (m)
     base_mass: float = 100.0  # kg
     timestep: float = 0.005  # physics step (s)
-    integrator: str = "euler"  # one of INTEGRATORS
+    integrator: str = "rk4"  # one of INTEGRATORS; Euler drifts momentum ~50x more (README, "Model")
     contacts: bool = False  # physics contacts between link capsules (the paper uses point distances)
     joint_limits: bool = True  # iiwa14 position limits as MuJoCo limit constraints
     mjcf: str = str(DEFAULT_MJCF)

@@ -8,7 +8,7 @@
 -->
 <mujoco model="space_iiwa14">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="0.005" gravity="0 0 0" integrator="Euler"/>
+  <option timestep="0.005" gravity="0 0 0" integrator="RK4"/>
 
   <default>
     <geom contype="0" conaffinity="0" rgba="0.85 0.85 0.85 1"/>

@@ -1,0 +1,264 @@
+"""Uniform replay buffer B and episode-ranked priority buffer B_p with adaptive lambda (paper Section IV.D,
+eq. (42), Algorithm 1), as pure functions over pytrees with static shapes.
+
+Parallel environments step in lockstep, so B is a ring of rows, one row per collection step, each row holding
+one transition per env: leaves shaped (capacity_per_env, num_envs, ...), one shared write pointer. Every
+stored transition carries its env's episode_id (a per-env int32 counter), which lets PER find the
+transitions of a ranked episode without any host bookkeeping. "An episode" is per env instance (GUIDE.md
+section 4): each env keeps a ring of its last E_p completed episodes (id, success, return).
+
+Transitions are any pytree of arrays (normally `td3.Transition`); size-0 leaves (task 1's obs_o) cost nothing.
+
+Per collection step:  buf = add_uniform(buf, transitions, episode_id)
+                      per = record_episodes(per, done, episode_id, success, episode_return)
+with episode_id the id of the episode each transition belongs to (before the env advances its counter on done).
+Then, e.g. once per epoch: per, pbuf = rank_and_transfer(per, buf, pbuf); batch = sample_mixed(buf, pbuf, per, key, n).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayConfig:
+    """Sizes of B and B_p and the PER schedule of eq. (42). The paper gives no buffer sizes: at 4096 envs the
+    default B holds 4096 * 1024 = 4.2M transitions (~1.5 GB with the task-2 observation)."""
+
+    capacity_per_env: int = 1024  # rows of B (one transition per env per row)
+    priority_capacity: int = 262_144  # transitions in B_p
+    episodes_per_interval: int = 10  # E_p: completed episodes per env between two rankings
+    lambda_max: float = 0.5  # largest share of a minibatch drawn from B_p, eq. (42)
+
+    def problems(self) -> list[str]:
+        """One line per invalid field (field, value, rule)."""
+        out = []
+        for name in ("capacity_per_env", "priority_capacity"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value > 0):
+                out.append(f"replay.{name}={value}: must be an integer > 0")
+        e_p = self.episodes_per_interval
+        if not (isinstance(e_p, int) and e_p >= 2):
+            out.append(f"replay.episodes_per_interval={e_p}: must be an integer >= 2 (the top half of 1 is empty)")
+        if not 0.0 <= self.lambda_max <= 1.0:
+            out.append(f"replay.lambda_max={self.lambda_max}: must be in [0, 1]")
+        return out
+
+
+@struct.dataclass
+class UniformBuffer:
+    """B of Algorithm 1: a ring of rows; row i of every leaf holds one transition per env."""
+
+    data: Any  # pytree, leaves (capacity_per_env, num_envs, ...)
+    episode_id: jnp.ndarray  # (capacity_per_env, num_envs) int32
+    ptr: jnp.ndarray  # int32, next row to write
+    size: jnp.ndarray  # int32, valid rows (rows [0, size) are valid)
+
+
+@struct.dataclass
+class PriorityBuffer:
+    """B_p of Algorithm 1: a flat ring of transitions from top-ranked episodes."""
+
+    data: Any  # pytree, leaves (priority_capacity, ...)
+    ptr: jnp.ndarray  # int32
+    size: jnp.ndarray  # int32
+
+
+@struct.dataclass
+class PERState:
+    """Episode info delta of Algorithm 1, per env, plus the recent success rate psi and lambda of eq. (42)."""
+
+    episode_id: jnp.ndarray  # (num_envs, E_p) int32, ring of the last E_p completed episodes
+    success: jnp.ndarray  # (num_envs, E_p) bool
+    episode_return: jnp.ndarray  # (num_envs, E_p) float32
+    completed: jnp.ndarray  # (num_envs,) int32, completed episodes so far (ring slot = completed % E_p)
+    unranked: jnp.ndarray  # (num_envs,) int32, completed since this env was last ranked
+    psi: jnp.ndarray  # float32, success rate of the episodes ranked by the latest ranking that ranked any
+    lam: jnp.ndarray  # float32, lambda of eq. (42) for psi
+    lambda_max: float = struct.field(pytree_node=False)
+
+
+def _zeros_like_with(example, *lead: int):
+    return jax.tree.map(lambda x: jnp.zeros(lead + jnp.shape(x), jnp.asarray(x).dtype), example)
+
+
+def init_uniform(example_transition, capacity_per_env: int, num_envs: int) -> UniformBuffer:
+    """Empty B of Algorithm 1 (line 1) for transitions shaped like example_transition (no leading axes)."""
+    return UniformBuffer(
+        data=_zeros_like_with(example_transition, capacity_per_env, num_envs),
+        episode_id=jnp.zeros((capacity_per_env, num_envs), jnp.int32),
+        ptr=jnp.zeros((), jnp.int32),
+        size=jnp.zeros((), jnp.int32),
+    )
+
+
+def add_uniform(buf: UniformBuffer, transitions, episode_id: jnp.ndarray) -> UniformBuffer:
+    """Algorithm 1 line 3: store one transition per env (leaves with leading num_envs) as the next row of B,
+    overwriting the oldest row once B is full."""
+    capacity = buf.episode_id.shape[0]
+    data = jax.tree.map(lambda store, x: store.at[buf.ptr].set(x), buf.data, transitions)
+    return buf.replace(
+        data=data,
+        episode_id=buf.episode_id.at[buf.ptr].set(episode_id.astype(jnp.int32)),
+        ptr=(buf.ptr + 1) % capacity,
+        size=jnp.minimum(buf.size + 1, capacity),
+    )
+
+
+def sample_uniform(buf: UniformBuffer, key: jax.Array, n: int):
+    """Algorithm 1 line 4, the (1 - lambda) N part: n transitions uniform over the valid (row, env) pairs of B.
+
+    B must be non-empty (an empty B returns its zero-filled row 0).
+    """
+    num_envs = buf.episode_id.shape[1]
+    k_row, k_env = jax.random.split(key)
+    rows = jax.random.randint(k_row, (n,), 0, jnp.maximum(buf.size, 1))
+    envs = jax.random.randint(k_env, (n,), 0, num_envs)
+    return jax.tree.map(lambda x: x[rows, envs], buf.data)
+
+
+def init_priority(example_transition, priority_capacity: int) -> PriorityBuffer:
+    """Empty B_p of Algorithm 1 (line 1)."""
+    return PriorityBuffer(
+        data=_zeros_like_with(example_transition, priority_capacity),
+        ptr=jnp.zeros((), jnp.int32),
+        size=jnp.zeros((), jnp.int32),
+    )
+
+
+def sample_priority(pbuf: PriorityBuffer, key: jax.Array, n: int):
+    """Algorithm 1 line 4, the lambda N part: n transitions uniform over the valid entries of B_p."""
+    rows = jax.random.randint(key, (n,), 0, jnp.maximum(pbuf.size, 1))
+    return jax.tree.map(lambda x: x[rows], pbuf.data)
+
+
+def priority_fraction(psi: jnp.ndarray, lambda_max: float) -> jnp.ndarray:
+    """Eq. (42): lambda_max if psi < 0.4; 2.5 lambda_max (0.8 - psi) if 0.4 <= psi <= 0.8; 0 if psi > 0.8."""
+    psi = jnp.asarray(psi, jnp.float32)
+    ramp = 2.5 * lambda_max * (0.8 - psi)
+    return jnp.where(psi < 0.4, lambda_max, jnp.where(psi <= 0.8, ramp, 0.0)).astype(jnp.float32)
+
+
+def init_per(num_envs: int, episodes_per_interval: int, lambda_max: float) -> PERState:
+    """Empty episode info delta of Algorithm 1 (line 1); psi starts at 0, so lambda starts at lambda_max
+    (eq. (42)), though `sample_mixed` draws nothing from B_p while it is empty."""
+    shape = (num_envs, episodes_per_interval)
+    psi = jnp.zeros((), jnp.float32)
+    return PERState(
+        episode_id=jnp.zeros(shape, jnp.int32),
+        success=jnp.zeros(shape, bool),
+        episode_return=jnp.zeros(shape, jnp.float32),
+        completed=jnp.zeros((num_envs,), jnp.int32),
+        unranked=jnp.zeros((num_envs,), jnp.int32),
+        psi=psi,
+        lam=priority_fraction(psi, lambda_max),
+        lambda_max=lambda_max,
+    )
+
+
+def init(config: ReplayConfig, example_transition, num_envs: int) -> tuple[UniformBuffer, PriorityBuffer, PERState]:
+    """B, B_p and delta of Algorithm 1 line 1, after checking config (ValueError listing every bad field)."""
+    bad = config.problems()
+    if not (isinstance(num_envs, int) and num_envs > 0):
+        bad.append(f"num_envs={num_envs}: must be an integer > 0")
+    if bad:
+        raise ValueError("invalid replay config:\n  " + "\n  ".join(bad))
+    return (
+        init_uniform(example_transition, config.capacity_per_env, num_envs),
+        init_priority(example_transition, config.priority_capacity),
+        init_per(num_envs, config.episodes_per_interval, config.lambda_max),
+    )
+
+
+def record_episodes(
+    per: PERState,
+    done_mask: jnp.ndarray,
+    episode_id: jnp.ndarray,
+    success: jnp.ndarray,
+    episode_return: jnp.ndarray,
+) -> PERState:
+    """Algorithm 1's episode info delta: for each env with done_mask, push (episode_id, success, return R_t) of
+    the episode that just ended into its ring of the last E_p episodes. All arguments are (num_envs,)."""
+    e_p = per.episode_id.shape[1]
+    done = done_mask.astype(bool)
+    write = done[:, None] & (jnp.arange(e_p)[None, :] == (per.completed % e_p)[:, None])
+    step = done.astype(jnp.int32)
+    return per.replace(
+        episode_id=jnp.where(write, episode_id.astype(jnp.int32)[:, None], per.episode_id),
+        success=jnp.where(write, success.astype(bool)[:, None], per.success),
+        episode_return=jnp.where(write, episode_return.astype(jnp.float32)[:, None], per.episode_return),
+        completed=per.completed + step,
+        unranked=per.unranked + step,
+    )
+
+
+def _top_half(success: jnp.ndarray, episode_return: jnp.ndarray) -> jnp.ndarray:
+    """(num_envs, E_p) mask of each env's best floor(E_p / 2) episodes: successes first, then higher return,
+    ties by ring slot."""
+    e_p = success.shape[1]
+    s_i, s_j = success[:, :, None], success[:, None, :]
+    r_i, r_j = episode_return[:, :, None], episode_return[:, None, :]
+    slot = jnp.arange(e_p)
+    earlier = (slot[None, :] < slot[:, None])[None]  # [i, j]: slot j before slot i
+    beats = (s_j & ~s_i) | ((s_j == s_i) & ((r_j > r_i) | ((r_j == r_i) & earlier)))  # j ranks above i
+    return beats.sum(axis=-1) < e_p // 2
+
+
+def rank_and_transfer(
+    per: PERState, buf: UniformBuffer, pbuf: PriorityBuffer
+) -> tuple[PERState, PriorityBuffer]:
+    """Algorithm 1 lines 6-9 and eq. (42), for every env with >= E_p unranked completed episodes: rank its last
+    E_p episodes by (success, return), copy the transitions of the top 50% still in B into B_p, reset its
+    count; psi := success rate of all episodes ranked now (unchanged if none), lambda := eq. (42) of psi.
+
+    If more transitions qualify than B_p holds, the last priority_capacity of them are kept.
+    """
+    e_p = per.episode_id.shape[1]
+    capacity, num_envs = buf.episode_id.shape
+    p_capacity = jax.tree.leaves(pbuf.data)[0].shape[0]
+
+    ready = per.unranked >= e_p
+    chosen = _top_half(per.success, per.episode_return) & ready[:, None]
+    chosen_ids = jnp.where(chosen, per.episode_id, -1)  # episode ids are >= 0
+    valid_row = jnp.arange(capacity) < buf.size
+    match = jnp.any(buf.episode_id[:, :, None] == chosen_ids[None, :, :], axis=-1) & valid_row[:, None]
+
+    flat = match.reshape(-1)
+    count = jnp.sum(flat, dtype=jnp.int32)
+    first_kept = jnp.maximum(count - p_capacity, 0)
+    order = jnp.cumsum(flat, dtype=jnp.int32) - 1
+    keep = flat & (order >= first_kept)
+    dest = jnp.where(keep, (pbuf.ptr + order - first_kept) % p_capacity, p_capacity)  # p_capacity: dropped
+    data = jax.tree.map(
+        lambda store, x: store.at[dest].set(x.reshape((capacity * num_envs,) + x.shape[2:]), mode="drop"),
+        pbuf.data,
+        buf.data,
+    )
+    written = count - first_kept
+    pbuf = pbuf.replace(data=data, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity))
+
+    n_ranked = jnp.sum(ready) * e_p
+    successes = jnp.sum(per.success & ready[:, None])
+    psi = jnp.where(n_ranked > 0, successes / jnp.maximum(n_ranked, 1), per.psi).astype(jnp.float32)
+    per = per.replace(
+        unranked=jnp.where(ready, 0, per.unranked), psi=psi, lam=priority_fraction(psi, per.lambda_max)
+    )
+    return per, pbuf
+
+
+def sample_mixed(buf: UniformBuffer, pbuf: PriorityBuffer, per: PERState, key: jax.Array, n: int):
+    """Algorithm 1 line 4: a minibatch of n with round(lambda n) rows from B_p (none while B_p is empty) and the
+    rest from B; rows [0, round(lambda n)) come from B_p. jnp.round rounds half to even."""
+    n_priority = jnp.where(pbuf.size > 0, jnp.round(per.lam * n), 0).astype(jnp.int32)
+    k_uniform, k_priority = jax.random.split(key)
+    uniform = sample_uniform(buf, k_uniform, n)
+    priority = sample_priority(pbuf, k_priority, n)
+    from_priority = jnp.arange(n) < n_priority
+    return jax.tree.map(
+        lambda u, p: jnp.where(from_priority.reshape((n,) + (1,) * (u.ndim - 1)), p, u), uniform, priority
+    )
