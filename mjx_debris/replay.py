@@ -240,7 +240,9 @@ def rank_and_transfer(
         buf.data,
     )
     written = count - first_kept
-    pbuf = pbuf.replace(data=data, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity))
+    pbuf = pbuf.replace(
+        data=data, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity)
+    )
 
     n_ranked = jnp.sum(ready) * e_p
     successes = jnp.sum(per.success & ready[:, None])

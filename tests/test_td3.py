@@ -1,0 +1,236 @@
+"""TD3 with capture and obstacle critic pairs (paper eqs. (23)-(28), (39)-(41)) on tiny networks."""
+
+import mjx_debris  # noqa: F401  (sets the XLA CPU flag before jax starts)
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_debris import td3
+
+OBS_C, OBS_O, ACT, N = 38, 9, 6, 16
+CFG = td3.TD3Config(actor_hidden=(16,), capture_hidden=(16,), obstacle_hidden=(16,), policy_delay=3)
+STATIC = ("config", "train_capture", "use_obstacle")
+update = jax.jit(td3.update, static_argnames=STATIC)
+targets = jax.jit(td3.target_values, static_argnames=("config", "use_obstacle"))
+act = jax.jit(td3.act, static_argnames="use_obstacle")
+TASK1 = dict(config=CFG, train_capture=True, use_obstacle=False)
+TASK2 = dict(config=CFG, train_capture=False, use_obstacle=True)
+
+
+def make_batch(seed, obs_o_dim, n=N, discount=None):
+    rng = np.random.default_rng(seed)
+    f = lambda *shape: jnp.asarray(rng.normal(size=shape), jnp.float32)  # noqa: E731
+    return td3.Transition(
+        obs_c=f(n, OBS_C), obs_o=f(n, obs_o_dim), action=jnp.asarray(rng.uniform(-1, 1, (n, ACT)), jnp.float32),
+        reward_c=f(n), reward_o=f(n), next_obs_c=f(n, OBS_C), next_obs_o=f(n, obs_o_dim),
+        discount=jnp.asarray(rng.integers(0, 2, n) if discount is None else discount, jnp.float32),
+    )
+
+
+def leaves(tree):
+    return [np.asarray(x) for x in jax.tree.leaves(tree)]
+
+
+def same(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(leaves(a), leaves(b), strict=True))
+
+
+def _run(state, n_steps, obs_o_dim, flags, seed0):
+    states, metrics = [state], []
+    for i in range(n_steps):
+        state, m = update(state, make_batch(seed0 + i, obs_o_dim), jax.random.PRNGKey(seed0 + i), **flags)
+        states.append(state)
+        metrics.append(m)
+    return states, metrics
+
+
+@pytest.fixture(scope="module")
+def task1_run():
+    """Task 1 (size-0 obs_o): states[0] fresh, states[i] after the i-th update."""
+    return _run(td3.init(jax.random.PRNGKey(0), CFG, OBS_C, 0, ACT, use_obstacle=False), 7, 0, TASK1, 100)
+
+
+@pytest.fixture(scope="module")
+def task2_run(task1_run):
+    start = td3.new_task2_state(jax.random.PRNGKey(1), task1_run[0][-1], CFG, OBS_C, OBS_O, ACT)
+    return _run(start, 4, OBS_O, TASK2, 200)
+
+
+def with_out_layer(params, kernel, bias):
+    inner = dict(params["params"])
+    inner["out"] = {"kernel": jnp.asarray(kernel, jnp.float32), "bias": jnp.asarray(bias, jnp.float32)}
+    return {"params": inner}
+
+
+def test_target_is_reward_plus_discounted_min_of_target_biases(task2_run):
+    # Zero final kernels: Q'_k(s', a') = b_k whatever s', a'; y = r + gamma * discount * min_k b_k.
+    state = task2_run[0][0]
+    cap = state.capture.replace(target=with_out_layer(state.capture.target, np.zeros((2, 16, 1)), [[0.3], [-0.7]]))
+    obs = state.obstacle.replace(target=with_out_layer(state.obstacle.target, np.zeros((2, 16, 1)), [[-0.2], [0.4]]))
+    state = state.replace(capture=cap, obstacle=obs)
+    batch = make_batch(7, OBS_O, discount=[0, 1] * (N // 2))
+    y = targets(state, batch, jax.random.PRNGKey(0), config=CFG, use_obstacle=True)
+    d = np.array([0, 1] * (N // 2))
+    np.testing.assert_allclose(y["capture"], np.asarray(batch.reward_c) + 0.99 * d * -0.7, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(y["obstacle"], np.asarray(batch.reward_o) + 0.99 * d * -0.2, rtol=1e-6, atol=1e-6)
+    # discount 0 rows: y = r exactly (terminal); discount 1 rows: r - 0.693
+    np.testing.assert_array_equal(np.asarray(y["capture"])[::2], np.asarray(batch.reward_c)[::2])
+
+
+@pytest.mark.parametrize("noise,expected", [(0.0, {-0.4}), (1e4, {0.1, -0.5})])
+def test_target_policy_smoothing_clips_noise_and_action(task1_run, noise, expected):
+    # mu'(s')_0 = tanh(atanh 0.9) = 0.9 (zero kernel); Q'_1 = 2 relu(a_0), Q'_2 = -relu(a_0) + 0.5.
+    # No noise: a'_0 = 0.9 -> min(1.8, -0.4) = -0.4.
+    # Huge noise clipped to +-0.5: a'_0 = clip(0.9 -+ 0.5, -1, 1) in {0.4, 1.0} -> min in {0.1, -0.5}.
+    state = task1_run[0][0]
+    a_bias = np.zeros(ACT)
+    a_bias[0] = np.arctanh(0.9)
+    actor = with_out_layer(state.actor_target, np.zeros((16, ACT)), a_bias)
+    hidden = np.zeros((2, OBS_C + ACT, 16))
+    hidden[:, OBS_C + 0, 0] = 1.0  # unit 0 = relu(a_0)
+    out = np.zeros((2, 16, 1))
+    out[0, 0, 0], out[1, 0, 0] = 2.0, -1.0
+    critic = with_out_layer(state.capture.target, out, [[0.0], [0.5]])
+    critic["params"]["hidden_0"] = {"kernel": jnp.asarray(hidden, jnp.float32), "bias": jnp.zeros((2, 16))}
+    state = state.replace(actor_target=actor, capture=state.capture.replace(target=critic))
+    batch = make_batch(8, 0, n=32, discount=np.ones(32))
+    cfg = dataclasses.replace(CFG, target_noise=noise)
+    q_next = (np.asarray(targets(state, batch, jax.random.PRNGKey(4), config=cfg, use_obstacle=False)["capture"])
+              - np.asarray(batch.reward_c)) / 0.99
+    assert {round(float(q), 4) for q in q_next} == expected
+
+
+def test_actor_and_targets_update_exactly_every_policy_delay_steps(task1_run):
+    states, metrics = task1_run
+    for i in range(1, 8):
+        prev, cur = states[i - 1], states[i]
+        actor_step = i % 3 == 0
+        assert same(prev.actor_params, cur.actor_params) != actor_step, i
+        assert same(prev.actor_opt_state, cur.actor_opt_state) != actor_step, i
+        assert same(prev.actor_target, cur.actor_target) != actor_step, i
+        assert same(prev.capture.target, cur.capture.target) != actor_step, i
+        assert not same(prev.capture.params, cur.capture.params), i  # critics learn every step
+        assert same(prev.obstacle, cur.obstacle), i  # task 1 never touches the obstacle pair
+        assert float(metrics[i - 1]["actor_updated"]) == float(actor_step)
+        assert float(metrics[i - 1]["skipped"]) == 0.0
+        assert int(cur.step) == i
+    # eq. (28) with tau = 0.005 at step 3
+    for t_new, t_old, online in zip(leaves(states[3].actor_target), leaves(states[2].actor_target),
+                                    leaves(states[3].actor_params)):
+        np.testing.assert_allclose(t_new, 0.005 * online + 0.995 * t_old, rtol=1e-6, atol=1e-7)
+
+
+def test_task2_freezes_capture_critics_and_trains_the_rest(task1_run, task2_run):
+    task1_final = task1_run[0][-1]
+    states, metrics = task2_run
+    assert int(states[0].step) == 0 and states[0].actor_params["params"]["hidden_0"]["kernel"].shape[0] == OBS_C + OBS_O
+    for i in range(1, 5):
+        prev, cur = states[i - 1], states[i]
+        assert same(cur.capture, task1_final.capture)  # params, targets and Adam state, bit for bit
+        assert not same(prev.obstacle.params, cur.obstacle.params)
+        assert same(prev.obstacle.target, cur.obstacle.target) != (i == 3)
+        assert same(prev.actor_params, cur.actor_params) != (i == 3)
+        assert {"obstacle_critic_loss", "obstacle_q", "actor_objective"} <= metrics[i - 1].keys()
+        assert all(np.isfinite(float(v)) for v in metrics[i - 1].values())
+
+
+@pytest.mark.parametrize(
+    "flags,field,obs_o_dim", [(TASK1, "reward_c", 0), (TASK1, "obs_c", 0), (TASK2, "reward_o", OBS_O),
+                              (TASK2, "next_obs_o", OBS_O)]
+)
+def test_non_finite_batch_skips_the_whole_update(task1_run, task2_run, flags, field, obs_o_dim):
+    # start at step 2 so that the poisoned call (number 3) is an actor + target step
+    state = (task1_run if flags is TASK1 else task2_run)[0][2]
+    batch = make_batch(9, obs_o_dim)
+    poisoned = getattr(batch, field).at[0].set(jnp.nan if field != "obs_c" else jnp.inf)
+    new, m = update(state, batch.replace(**{field: poisoned}), jax.random.PRNGKey(9), **flags)
+    assert float(m["skipped"]) == 1.0 and float(m["actor_updated"]) == 0.0
+    assert int(new.step) == 3 and int(new.skipped_updates) == 1
+    for part in ("actor_params", "actor_target", "actor_opt_state", "capture", "obstacle"):
+        assert same(getattr(new, part), getattr(state, part)), part
+    after, m2 = update(new, batch, jax.random.PRNGKey(9), **flags)  # a clean batch is used again
+    assert float(m2["skipped"]) == 0.0 and int(after.skipped_updates) == 1 and int(after.step) == 4
+
+
+def test_vmap_over_seeds_matches_each_seed_alone():
+    keys = jax.random.split(jax.random.PRNGKey(5), 2)
+    init = lambda k: td3.init(k, CFG, OBS_C, 0, ACT, use_obstacle=False)  # noqa: E731
+    step = jax.jit(jax.vmap(lambda s, b, k: td3.update(s, b, k, **TASK1)))
+    batched = jax.vmap(init)(keys)
+    singles = [init(k) for k in keys]
+    for i in range(3):  # call 3 is an actor step: lax.cond under vmap
+        batches = [make_batch(300 + 2 * i + s, 0) for s in range(2)]
+        ks = jax.random.split(jax.random.PRNGKey(i), 2)
+        batched, m = step(batched, jax.tree.map(lambda *x: jnp.stack(x), *batches), ks)
+        singles = [update(singles[s], batches[s], ks[s], **TASK1)[0] for s in range(2)]
+    np.testing.assert_array_equal(batched.step, [3, 3])
+    np.testing.assert_array_equal(m["actor_updated"], [1.0, 1.0])
+    for s in range(2):
+        for b, u in zip(leaves(jax.tree.map(lambda x: x[s], batched)), leaves(singles[s]), strict=True):
+            np.testing.assert_allclose(b, u, rtol=1e-5, atol=1e-6)
+    assert not same(singles[0].actor_params, singles[1].actor_params)
+
+
+def test_act_is_deterministic_without_noise_and_clipped_with_it(task1_run, task2_run):
+    obs_c = jnp.asarray(np.random.default_rng(0).normal(size=(64, OBS_C)), jnp.float32)
+    state = task1_run[0][-1]
+    a0 = act(state, obs_c, jnp.zeros((64, 0)), jax.random.PRNGKey(0), 0.0, use_obstacle=False)
+    a1 = act(state, obs_c, jnp.zeros((64, 0)), jax.random.PRNGKey(1), 0.0, use_obstacle=False)
+    assert a0.shape == (64, ACT) and np.array_equal(a0, a1) and np.all(np.abs(a0) < 1)
+    noisy = np.asarray(act(state, obs_c, jnp.zeros((64, 0)), jax.random.PRNGKey(1), 10.0, use_obstacle=False))
+    assert np.all(np.abs(noisy) <= 1) and np.mean(np.abs(noisy) == 1) > 0.8
+    obs_o = jnp.ones((64, OBS_O))
+    assert act(task2_run[0][-1], obs_c, obs_o, jax.random.PRNGKey(0), 0.1, use_obstacle=True).shape == (64, ACT)
+
+
+def test_new_task2_state_checks_dimensions(task1_run):
+    with pytest.raises(ValueError, match="obs_o_dim=0"):
+        td3.new_task2_state(jax.random.PRNGKey(0), task1_run[0][0], CFG, OBS_C, 0, ACT)
+    with pytest.raises(ValueError, match="take 44 inputs"):
+        td3.new_task2_state(jax.random.PRNGKey(0), task1_run[0][0], CFG, OBS_C + 1, OBS_O, ACT)
+
+
+@pytest.mark.parametrize(
+    "field,value,line",
+    [
+        ("gamma", 1.0, "td3.gamma=1.0: must be in [0, 1)"),
+        ("gamma", -0.1, "td3.gamma=-0.1: must be in [0, 1)"),
+        ("tau", 0.0, "td3.tau=0.0: must be in (0, 1]"),
+        ("tau", 1.5, "td3.tau=1.5: must be in (0, 1]"),
+        ("actor_lr", 0.0, "td3.actor_lr=0.0: must be > 0"),
+        ("critic_lr", -1e-3, "td3.critic_lr=-0.001: must be > 0"),
+        ("policy_delay", 0, "td3.policy_delay=0: must be an integer >= 1"),
+        ("target_noise", -0.2, "td3.target_noise=-0.2: must be >= 0"),
+        ("target_noise_clip", -0.5, "td3.target_noise_clip=-0.5: must be >= 0"),
+        ("exploration_noise", float("nan"), "td3.exploration_noise=nan: must be >= 0"),
+        ("actor_hidden", (800, 0), "td3.actor_hidden=(800, 0): must be a tuple of positive integers"),
+        ("capture_hidden", (-4,), "td3.capture_hidden=(-4,): must be a tuple of positive integers"),
+        ("obstacle_hidden", [600], "td3.obstacle_hidden=[600]: must be a tuple of positive integers"),
+        ("max_grad_norm", 0.0, "td3.max_grad_norm=0.0: must be None or > 0"),
+    ],
+)
+def test_config_problems_single_fields(field, value, line):
+    assert td3.TD3Config(**{field: value}).problems() == [line]
+
+
+def test_config_problems_alphas():
+    assert td3.TD3Config().problems() == [] and td3.TD3Config(max_grad_norm=1.0).problems() == []
+    assert td3.TD3Config(alpha_c=0.3, alpha_o=0.7).problems() == []
+    # the paper's "alpha > 1" cannot sum to 1: both must lie in (0, 1)
+    assert td3.TD3Config(alpha_c=1.5, alpha_o=-0.5).problems() == [
+        "td3.alpha_c=1.5: must be in (0, 1)",
+        "td3.alpha_o=-0.5: must be in (0, 1)",
+    ]
+    assert td3.TD3Config(alpha_c=0.0, alpha_o=1.0).problems() == [
+        "td3.alpha_c=0.0: must be in (0, 1)",
+        "td3.alpha_o=1.0: must be in (0, 1)",
+    ]
+    assert td3.TD3Config(alpha_c=0.6, alpha_o=0.6).problems() == [
+        "td3.alpha_c+alpha_o=1.2: must equal 1 (tolerance 1e-6)"
+    ]
+    with pytest.raises(ValueError, match=r"td3.gamma=1.0"):
+        td3.init(jax.random.PRNGKey(0), td3.TD3Config(gamma=1.0), OBS_C, 0, ACT, use_obstacle=False)
