@@ -150,6 +150,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     twist_body = jnp.concatenate([rot.T @ twist_world[:3], rot.T @ twist_world[3:]])
 
     e_g, grad_e = pose_error(g_target, g_ee)
+    angle_error = jnp.arcsin(jnp.minimum(jnp.linalg.norm(grad_e[3:]), 1.0))  # |sk(R)^v| = sin(angle)
     grad_e = saturate(grad_e, cfg.max_error)
     g_rel = g_target.inverse() @ g_ee
     v_rel = twist_body - g_rel.inverse().adjoint() @ target_twist  # body twist of g^t_ee
@@ -182,7 +183,8 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     tau = jnp.clip(h_star @ phidd + c_star, -robot.torque_limit, robot.torque_limit)
 
     new_state = state.replace(integral=integral, jac_prev=j_ee)
-    info = {"pose_error": e_g, "position_error": jnp.linalg.norm(g_rel.translation()), "manipulability": lam,
+    info = {"pose_error": e_g, "position_error": jnp.linalg.norm(g_rel.translation()),
+            "orientation_error": angle_error, "manipulability": lam,
             "field_active": lam <= cfg.lambda_lim, "internal_motion": v_int}
     return tau, new_state, info
 

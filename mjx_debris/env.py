@@ -1,0 +1,279 @@
+"""The debris-capture environment (paper Section IV.A-B, Section V): pure reset/step over a State pytree.
+
+One agent step: action a in [-1, 1]^6 -> ee body twist V^B (scaled by max_linear_twist, max_angular_twist)
+-> target pose by eq. (29) from the current ee pose -> `substeps` controller/physics steps
+(controller.control_period) -> capture point moves (tasks) -> observations s_c (30), s_o (31)-(33) ->
+reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances inside `step`.
+
+Choices the paper leaves open (GUIDE.md section 4):
+- theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)), in the
+  paper's layout; they wrap at +-pi and are singular at pitch = +-pi/2 (known limitation).
+- v_ee, omega_ee are world-frame, from MuJoCo's site Jacobian times qvel (base motion included).
+- lambda in r_c3 (36) is the smallest manipulability over the control period's substeps.
+- Link points L_ij (33) use P_1..P_7 of the joint frames and the ee site as P_8 (n = 7 links).
+- Task 1 never terminates on contact (Section V.A); `success` = the ee came within zeta at least once in
+  the episode; r_o1 = r_o2 = 0 (no obstacle). Task 2 terminates on capture (success) and on collision,
+  min |L_ij - T_k| <= k_o5 (failure; a step with both counts as a failure).
+- Self-collision: min distance between points of links i, k with |i - k| >= 2 below
+  self_collision_distance; counted in metrics, it ends the episode only if terminate_on_self_collision.
+- An instance whose physics or observation is not finite is reset, counted in metrics['nan_resets'],
+  flagged terminated with zero reward, and its final_obs is its last finite observation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import jaxlie
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from mjx_debris import controller as C
+from mjx_debris import kinematics as K
+from mjx_debris import tasks
+from mjx_debris.model import Robot
+
+HOME = (0.0, 0.7, 0.0, -1.4, 0.0, 0.9, 0.0)  # dexterous arm configuration the episodes start around
+N_LINKS = 7
+OBS_C_SIZE = 38  # eq. (30): 7 + 7 + 8 * 3
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    control_period: float = 0.1  # Delta t of eq. (29), s; substeps = round(control_period / model timestep)
+    episode_steps: int = 100  # agent steps per episode (10 s)
+    max_linear_twist: float = 0.2  # m/s at |a| = 1
+    max_angular_twist: float = 0.5  # rad/s at |a| = 1
+    k_c1: float = 1.0  # eq. (34)
+    k_c2: float = 10.0  # eq. (35)
+    k_c3: float = 5.0  # eq. (36)
+    k_c4: float = 0.02  # eq. (36) manipulability threshold
+    k_o1: float = 1.0  # eq. (37)
+    k_o2: float = 0.0  # eq. (37) distance offset (m)
+    k_o3: float = 0.01  # eq. (37) width (m^2): the penalty is e^-1 of its peak 0.1 m beyond k_o2
+    k_o4: float = 10.0  # eq. (38)
+    k_o5: float = 0.05  # eq. (38) collision distance (m)
+    zeta: float = 0.05  # capture sphere radius (m), eq. (35); the MJCF capture_sphere has this radius
+    n_l: int = 3  # n_L points per link, eq. (33)
+    start_perturbation: float = 0.2  # start angles uniform in HOME +- this (rad)
+    self_collision_distance: float = 0.05  # m, between points of non-adjacent links
+    terminate_on_self_collision: bool = False
+    task: tasks.TaskConfig = tasks.TaskConfig()
+
+    def problems(self) -> list[str]:
+        out = []
+        for name in ("control_period", "max_linear_twist", "max_angular_twist", "k_o3", "k_o5", "zeta",
+                     "self_collision_distance"):
+            if not getattr(self, name) > 0:
+                out.append(f"env.{name}={getattr(self, name)}: must be > 0")
+        for name in ("k_c1", "k_c2", "k_c3", "k_c4", "k_o1", "k_o2", "k_o4", "start_perturbation"):
+            if not getattr(self, name) >= 0:
+                out.append(f"env.{name}={getattr(self, name)}: must be >= 0")
+        if not self.episode_steps >= 1:
+            out.append(f"env.episode_steps={self.episode_steps}: must be >= 1")
+        if not self.n_l >= 2:
+            out.append(f"env.n_l={self.n_l}: must be >= 2")
+        return out + self.task.problems()
+
+
+@struct.dataclass
+class State:
+    data: mjx.Data
+    ctrl: C.ControllerState
+    task: tasks.TaskState
+    obs_c: jnp.ndarray  # s_c, eq. (30), (38,)
+    obs_o: jnp.ndarray  # s_o, eq. (31), (3 + 7 n_L 3 + n_o 3,)
+    rewards: dict  # r_c1, r_c2, r_c3, r_o1, r_o2 of the last step, eqs. (34)-(38)
+    reward_c: jnp.ndarray  # r_c = r_c1 + r_c2 + r_c3
+    reward_o: jnp.ndarray  # r_o = r_o1 + r_o2
+    terminated: jnp.ndarray  # the last step ended the episode (no bootstrap)
+    truncated: jnp.ndarray  # the last step hit episode_steps (bootstrap from final_obs)
+    final_obs_c: jnp.ndarray  # observation after the last step, before any auto-reset
+    final_obs_o: jnp.ndarray
+    return_c: jnp.ndarray  # running episode returns and length of the current episode
+    return_o: jnp.ndarray
+    episode_length: jnp.ndarray
+    success: jnp.ndarray  # current episode: captured (task 1: ever within zeta)
+    final: dict  # return_c, return_o, length, success of the episode that ended at the last step
+    steps: jnp.ndarray  # agent steps since the first reset
+    key: jax.Array
+    metrics: dict  # distance, obstacle_distance, self_distance, self_collision, nan, nan_resets
+
+
+def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
+    """Eq. (33): L_ij = P_i + (j - 1)/n_L (P_{i+1} - P_i), i = 1..7, j = 1..n_L, from P_1..P_8 (8, 3).
+
+    Returns (7 n_L, 3), link-major.
+    """
+    frac = jnp.arange(n_l) / n_l
+    pts = joint_pos[:-1, None, :] + frac[None, :, None] * (joint_pos[1:] - joint_pos[:-1])[:, None, :]
+    return pts.reshape(-1, 3)
+
+
+def self_collision_mask(n_l: int) -> np.ndarray:
+    """Pairs of link points on non-adjacent links (|i - k| >= 2), (7 n_L, 7 n_L) bool."""
+    link = np.repeat(np.arange(N_LINKS), n_l)
+    return np.abs(link[:, None] - link[None, :]) >= 2
+
+
+def pairwise_distances(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """|a_i - b_k| for all pairs, (len a, len b); the distances of eqs. (37)-(38)."""
+    return jnp.sqrt(jnp.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=-1) + 1e-12)
+
+
+def reward_terms(cfg: EnvConfig, p_ee: jnp.ndarray, p_tar: jnp.ndarray, lam: jnp.ndarray, link_pts: jnp.ndarray,
+                 surf_pts: jnp.ndarray, obstacle: bool) -> dict:
+    """Eqs. (34)-(38), each term separately. `obstacle=False` (task 1) makes r_o1 = r_o2 = 0."""
+    dist = jnp.linalg.norm(p_ee - p_tar)
+    r = {"r_c1": -cfg.k_c1 * dist,
+         "r_c2": jnp.where(dist <= cfg.zeta, cfg.k_c2, 0.0),
+         "r_c3": jnp.where(lam <= cfg.k_c4, -cfg.k_c3, 0.0)}
+    if obstacle:
+        d = pairwise_distances(link_pts, surf_pts)
+        r["r_o1"] = -cfg.k_o1 * jnp.max(jnp.exp(-((d - cfg.k_o2) ** 2) / cfg.k_o3))
+        r["r_o2"] = jnp.where(jnp.min(d) <= cfg.k_o5, -cfg.k_o4, 0.0)
+    else:
+        r["r_o1"] = jnp.zeros(())
+        r["r_o2"] = jnp.zeros(())
+    return r
+
+
+def euler(rot: jnp.ndarray) -> jnp.ndarray:
+    """Roll-pitch-yaw angles of a rotation matrix (theta of eq. 30)."""
+    rpy = jaxlie.SO3.from_matrix(rot).as_rpy_radians()
+    return jnp.stack([rpy.roll, rpy.pitch, rpy.yaw])
+
+
+class Env:
+    """Pure reset/step closures over a robot and static configs; use jax.jit(jax.vmap(env.step))."""
+
+    def __init__(self, robot: Robot, cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int):
+        bad = cfg.problems() + ctrl_cfg.problems() + ([] if task in (1, 2) else [f"env task={task}: must be 1 or 2"])
+        if bad:
+            raise ValueError("; ".join(bad))
+        self.robot, self.cfg, self.ctrl_cfg, self.task = robot, cfg, ctrl_cfg, task
+        self.substeps = max(1, round(cfg.control_period / float(robot.mj.opt.timestep)))
+        self.home = jnp.asarray(HOME, jnp.float32)
+        self.data0 = mjx.make_data(robot.mjx)
+        home_frames = K.forward_kinematics(robot, self.data0.qpos.at[robot.idx.arm_qpos].set(self.home))
+        self.center = home_frames[-1, :3, 3]  # task 1 workspace centre: the ee at HOME
+        self.offsets = jnp.asarray(tasks.surface_offsets(cfg.task.box_half_size, cfg.task.n_o))
+        base_geom = mujoco.mj_name2id(robot.mj, mujoco.mjtObj.mjOBJ_GEOM, "base_box")
+        self.base_half = float(robot.mj.geom_size[base_geom].max())
+        self.self_mask = jnp.asarray(self_collision_mask(cfg.n_l))
+        self.twist_scale = jnp.asarray([cfg.max_linear_twist] * 3 + [cfg.max_angular_twist] * 3, jnp.float32)
+
+    @property
+    def obs_o_size(self) -> int:
+        return 3 + N_LINKS * self.cfg.n_l * 3 + self.cfg.task.n_o * 3
+
+    def _write_mocap(self, d: mjx.Data, t: tasks.TaskState) -> mjx.Data:
+        i_c, i_d = self.robot.idx.capture_mocap, self.robot.idx.debris_mocap
+        return d.replace(mocap_pos=d.mocap_pos.at[i_c].set(t.capture_pos).at[i_d].set(t.debris_pos),
+                         mocap_quat=d.mocap_quat.at[i_c].set(t.capture_quat).at[i_d].set(t.debris_quat))
+
+    def observe(self, d: mjx.Data, t: tasks.TaskState):
+        """Eqs. (30)-(33): s_c, s_o and the geometry the rewards need (p_ee, link points, surface points)."""
+        idx = self.robot.idx
+        frames = K.forward_kinematics(self.robot, d.qpos)
+        twist = K.site_jacobian(self.robot, d) @ d.qvel
+        p_ee = frames[-1, :3, 3]
+        obs_c = jnp.concatenate([d.qpos[idx.arm_qpos], d.qvel[idx.arm_qvel], p_ee, twist[:3],
+                                 euler(frames[-1, :3, :3]), twist[3:], t.capture_pos, t.capture_vel,
+                                 euler(jaxlie.SO3(t.capture_quat).as_matrix()), jnp.zeros(3)])
+        link_pts = link_points(frames[:, :3, 3], self.cfg.n_l)
+        surf_pts = tasks.surface_points(t.debris_pos, t.debris_quat, self.offsets)
+        obs_o = jnp.concatenate([t.debris_pos, link_pts.reshape(-1), surf_pts.reshape(-1)])
+        return obs_c, obs_o, (p_ee, link_pts, surf_pts)
+
+    def _start(self, key: jax.Array):
+        """A fresh episode: data, controller state, task state and observations."""
+        k_phi, k_task = jax.random.split(key)
+        p = self.cfg.start_perturbation
+        phi = self.home + jax.random.uniform(k_phi, (7,), minval=-p, maxval=p)
+        qpos = self.data0.qpos.at[self.robot.idx.arm_qpos].set(phi)
+        if self.task == 1:
+            t = tasks.init_task1(k_task, self.cfg.task, self.center)
+        else:
+            frames = K.forward_kinematics(self.robot, qpos)
+            t = tasks.init_task2(k_task, self.cfg.task, frames[-1, :3, 3], frames[1, :3, 3],
+                                 link_points(frames[:, :3, 3], self.cfg.n_l), self.base_half)
+        d = mjx.forward(self.robot.mjx, self._write_mocap(self.data0.replace(qpos=qpos), t))
+        obs_c, obs_o, _ = self.observe(d, t)
+        return d, C.init_state(self.robot, d), t, obs_c, obs_o
+
+    def reset(self, key: jax.Array) -> State:
+        """Start an episode (Section V: arm near the dexterous HOME, capture point within the workspace)."""
+        key, k_start = jax.random.split(key)
+        d, ctrl, t, obs_c, obs_o = self._start(k_start)
+        zero, false = jnp.zeros(()), jnp.array(False)
+        return State(data=d, ctrl=ctrl, task=t, obs_c=obs_c, obs_o=obs_o,
+                     rewards={k: zero for k in ("r_c1", "r_c2", "r_c3", "r_o1", "r_o2")}, reward_c=zero,
+                     reward_o=zero, terminated=false, truncated=false, final_obs_c=obs_c, final_obs_o=obs_o,
+                     return_c=zero, return_o=zero, episode_length=jnp.array(0), success=false,
+                     final={"return_c": zero, "return_o": zero, "length": jnp.array(0), "success": false},
+                     steps=jnp.array(0), key=key,
+                     metrics={"distance": jnp.linalg.norm(obs_c[14:17] - obs_c[26:29]), "obstacle_distance": zero,
+                              "self_distance": zero, "self_collision": false, "nan": false,
+                              "nan_resets": jnp.array(0)})
+
+    def step(self, state: State, action: jnp.ndarray) -> State:
+        """One agent step: eq. (29) target, controller substeps, eqs. (30)-(38), termination, auto-reset."""
+        cfg, robot = self.cfg, self.robot
+        key, k_walk, k_reset = jax.random.split(state.key, 3)
+        twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale
+        g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
+        g_target = C.target_pose(g_ee, twist, cfg.control_period)
+        d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
+                                         self.substeps)
+        t = state.task
+        if self.task == 1:
+            t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.substeps * float(robot.mj.opt.timestep))
+        d = self._write_mocap(d, t)
+        obs_c, obs_o, (p_ee, link_pts, surf_pts) = self.observe(d, t)
+        lam = jnp.min(info["manipulability"])
+        terms = reward_terms(cfg, p_ee, t.capture_pos, lam, link_pts, surf_pts, obstacle=self.task == 2)
+
+        finite = (jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel)) & jnp.all(jnp.isfinite(obs_c))
+                  & jnp.all(jnp.isfinite(obs_o)) & jnp.isfinite(lam))
+        dist = jnp.linalg.norm(p_ee - t.capture_pos)
+        obstacle_dist = jnp.min(pairwise_distances(link_pts, surf_pts))
+        self_dist = jnp.min(jnp.where(self.self_mask, pairwise_distances(link_pts, link_pts), jnp.inf))
+        captured = finite & (dist <= cfg.zeta)
+        collided = finite & (obstacle_dist <= cfg.k_o5) if self.task == 2 else jnp.array(False)
+        self_collision = finite & (self_dist < cfg.self_collision_distance)
+        terminated = ~finite | collided | (self_collision if cfg.terminate_on_self_collision else False)
+        if self.task == 2:
+            terminated = terminated | captured
+        success = state.success | (captured & ~collided)
+
+        terms = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
+        r_c, r_o = terms["r_c1"] + terms["r_c2"] + terms["r_c3"], terms["r_o1"] + terms["r_o2"]
+        obs_c, obs_o = jnp.where(finite, obs_c, state.obs_c), jnp.where(finite, obs_o, state.obs_o)
+        length = state.episode_length + 1
+        truncated = ~terminated & (length >= cfg.episode_steps)
+        done = terminated | truncated
+        ret_c, ret_o = state.return_c + r_c, state.return_o + r_o
+
+        running = (d, ctrl, t, obs_c, obs_o, ret_c, ret_o, length, success)
+        fresh = self._start(k_reset) + (jnp.zeros(()), jnp.zeros(()), jnp.array(0), jnp.array(False))
+        d, ctrl, t, new_obs_c, new_obs_o, new_ret_c, new_ret_o, new_length, new_success = jax.tree.map(
+            lambda a, b: jnp.where(done, a, b), fresh, running)
+        return State(data=d, ctrl=ctrl, task=t, obs_c=new_obs_c, obs_o=new_obs_o, rewards=terms, reward_c=r_c,
+                     reward_o=r_o, terminated=terminated, truncated=truncated, final_obs_c=obs_c, final_obs_o=obs_o,
+                     return_c=new_ret_c, return_o=new_ret_o, episode_length=new_length, success=new_success,
+                     final={"return_c": ret_c, "return_o": ret_o, "length": length, "success": success},
+                     steps=state.steps + 1, key=key,
+                     metrics={"distance": jnp.where(finite, dist, 0.0),
+                              "obstacle_distance": jnp.where(finite, obstacle_dist, 0.0),
+                              "self_distance": jnp.where(finite, self_dist, 0.0), "self_collision": self_collision,
+                              "nan": ~finite, "nan_resets": state.metrics["nan_resets"] + (~finite).astype(jnp.int32)})
+
+
+def make_env(robot: Robot, env_cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int) -> Env:
+    """The environment of Sections IV-V for task 1 or 2; raises ValueError listing every invalid field."""
+    return Env(robot, env_cfg, ctrl_cfg, task)
