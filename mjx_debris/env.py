@@ -130,12 +130,12 @@ def reward_terms(cfg: EnvConfig, p_ee: jnp.ndarray, p_tar: jnp.ndarray, lam: jnp
     """Eqs. (34)-(38), each term separately. `obstacle=False` (task 1) makes r_o1 = r_o2 = 0."""
     dist = jnp.linalg.norm(p_ee - p_tar)
     r = {"r_c1": -cfg.k_c1 * dist,
-         "r_c2": jnp.where(dist <= cfg.zeta, cfg.k_c2, 0.0),
-         "r_c3": jnp.where(lam <= cfg.k_c4, -cfg.k_c3, 0.0)}
+         "r_c2": cfg.k_c2 * (dist <= cfg.zeta).astype(jnp.float32),
+         "r_c3": -cfg.k_c3 * (lam <= cfg.k_c4).astype(jnp.float32)}
     if obstacle:
         d = pairwise_distances(link_pts, surf_pts)
         r["r_o1"] = -cfg.k_o1 * jnp.max(jnp.exp(-((d - cfg.k_o2) ** 2) / cfg.k_o3))
-        r["r_o2"] = jnp.where(jnp.min(d) <= cfg.k_o5, -cfg.k_o4, 0.0)
+        r["r_o2"] = -cfg.k_o4 * (jnp.min(d) <= cfg.k_o5).astype(jnp.float32)
     else:
         r["r_o1"] = jnp.zeros(())
         r["r_o2"] = jnp.zeros(())
@@ -210,16 +210,16 @@ class Env:
         """Start an episode (Section V: arm near the dexterous HOME, capture point within the workspace)."""
         key, k_start = jax.random.split(key)
         d, ctrl, t, obs_c, obs_o = self._start(k_start)
-        zero, false = jnp.zeros(()), jnp.array(False)
+        zero, false, count = jnp.zeros(()), jnp.array(False), jnp.zeros((), jnp.int32)
         return State(data=d, ctrl=ctrl, task=t, obs_c=obs_c, obs_o=obs_o,
                      rewards={k: zero for k in ("r_c1", "r_c2", "r_c3", "r_o1", "r_o2")}, reward_c=zero,
                      reward_o=zero, terminated=false, truncated=false, final_obs_c=obs_c, final_obs_o=obs_o,
-                     return_c=zero, return_o=zero, episode_length=jnp.array(0), success=false,
-                     final={"return_c": zero, "return_o": zero, "length": jnp.array(0), "success": false},
-                     steps=jnp.array(0), key=key,
+                     return_c=zero, return_o=zero, episode_length=count, success=false,
+                     final={"return_c": zero, "return_o": zero, "length": count, "success": false},
+                     steps=count, key=key,
                      metrics={"distance": jnp.linalg.norm(obs_c[14:17] - obs_c[26:29]), "obstacle_distance": zero,
                               "self_distance": zero, "self_collision": false, "nan": false,
-                              "nan_resets": jnp.array(0)})
+                              "nan_resets": count})
 
     def step(self, state: State, action: jnp.ndarray) -> State:
         """One agent step: eq. (29) target, controller substeps, eqs. (30)-(38), termination, auto-reset."""
@@ -260,7 +260,7 @@ class Env:
         ret_c, ret_o = state.return_c + r_c, state.return_o + r_o
 
         running = (d, ctrl, t, obs_c, obs_o, ret_c, ret_o, length, success)
-        fresh = self._start(k_reset) + (jnp.zeros(()), jnp.zeros(()), jnp.array(0), jnp.array(False))
+        fresh = self._start(k_reset) + (jnp.zeros(()), jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.array(False))
         d, ctrl, t, new_obs_c, new_obs_o, new_ret_c, new_ret_o, new_length, new_success = jax.tree.map(
             lambda a, b: jnp.where(done, a, b), fresh, running)
         return State(data=d, ctrl=ctrl, task=t, obs_c=new_obs_c, obs_o=new_obs_o, rewards=terms, reward_c=r_c,
