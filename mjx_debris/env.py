@@ -115,7 +115,8 @@ def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
 
 
 def self_collision_mask(n_l: int) -> np.ndarray:
-    """Pairs of link points on non-adjacent links (|i - k| >= 2), (7 n_L, 7 n_L) bool."""
+    """Pairs of the eq. (33) link points on non-adjacent links (|i - k| >= 2), (7 n_L, 7 n_L) bool: the
+    self-collision check named in the paper's abstract (it has no equation)."""
     link = np.repeat(np.arange(N_LINKS), n_l)
     return np.abs(link[:, None] - link[None, :]) >= 2
 
@@ -142,8 +143,23 @@ def reward_terms(cfg: EnvConfig, p_ee: jnp.ndarray, p_tar: jnp.ndarray, lam: jnp
     return r
 
 
+def episode_end(cfg: EnvConfig, task: int, finite, dist, obstacle_dist, self_dist):
+    """Termination of Section V (module docstring): returns (terminated, captured, self_collision).
+
+    captured: ee within zeta (eq. 35) and, in task 2, no collision (eq. 38) at the same step. Task 1 ends
+    only on non-finite physics (or self-collision if configured); task 2 also on capture and on collision.
+    """
+    collided = finite & (obstacle_dist <= cfg.k_o5) if task == 2 else jnp.array(False)
+    captured = finite & (dist <= cfg.zeta) & ~collided
+    self_collision = finite & (self_dist < cfg.self_collision_distance)
+    terminated = ~finite | collided | (self_collision & cfg.terminate_on_self_collision)
+    if task == 2:
+        terminated = terminated | captured
+    return terminated, captured, self_collision
+
+
 def euler(rot: jnp.ndarray) -> jnp.ndarray:
-    """Roll-pitch-yaw angles of a rotation matrix (theta of eq. 30)."""
+    """theta_ee / theta_tar of eq. (30): roll-pitch-yaw angles of a rotation matrix (wrap at +-pi)."""
     rpy = jaxlie.SO3.from_matrix(rot).as_rpy_radians()
     return jnp.stack([rpy.roll, rpy.pitch, rpy.yaw])
 
@@ -152,11 +168,14 @@ class Env:
     """Pure reset/step closures over a robot and static configs; use jax.jit(jax.vmap(env.step))."""
 
     def __init__(self, robot: Robot, cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int):
+        timestep = float(robot.mj.opt.timestep)
+        self.substeps = max(1, round(cfg.control_period / timestep))
         bad = cfg.problems() + ctrl_cfg.problems() + ([] if task in (1, 2) else [f"env task={task}: must be 1 or 2"])
+        if abs(self.substeps * timestep - cfg.control_period) > 1e-9:
+            bad.append(f"env.control_period={cfg.control_period}: must be a multiple of the model timestep {timestep}")
         if bad:
             raise ValueError("; ".join(bad))
         self.robot, self.cfg, self.ctrl_cfg, self.task = robot, cfg, ctrl_cfg, task
-        self.substeps = max(1, round(cfg.control_period / float(robot.mj.opt.timestep)))
         self.home = jnp.asarray(HOME, jnp.float32)
         self.data0 = mjx.make_data(robot.mjx)
         home_frames = K.forward_kinematics(robot, self.data0.qpos.at[robot.idx.arm_qpos].set(self.home))
@@ -169,6 +188,7 @@ class Env:
 
     @property
     def obs_o_size(self) -> int:
+        """Length of s_o, eq. (31): P_o, 7 n_L link points, n_o surface points."""
         return 3 + N_LINKS * self.cfg.n_l * 3 + self.cfg.task.n_o * 3
 
     def _write_mocap(self, d: mjx.Data, t: tasks.TaskState) -> mjx.Data:
@@ -232,7 +252,7 @@ class Env:
                                          self.substeps)
         t = state.task
         if self.task == 1:
-            t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.substeps * float(robot.mj.opt.timestep))
+            t = tasks.advance_task1(k_walk, cfg.task, t, self.center, cfg.control_period)
         d = self._write_mocap(d, t)
         obs_c, obs_o, (p_ee, link_pts, surf_pts) = self.observe(d, t)
         lam = jnp.min(info["manipulability"])
@@ -243,13 +263,8 @@ class Env:
         dist = jnp.linalg.norm(p_ee - t.capture_pos)
         obstacle_dist = jnp.min(pairwise_distances(link_pts, surf_pts))
         self_dist = jnp.min(jnp.where(self.self_mask, pairwise_distances(link_pts, link_pts), jnp.inf))
-        captured = finite & (dist <= cfg.zeta)
-        collided = finite & (obstacle_dist <= cfg.k_o5) if self.task == 2 else jnp.array(False)
-        self_collision = finite & (self_dist < cfg.self_collision_distance)
-        terminated = ~finite | collided | (self_collision if cfg.terminate_on_self_collision else False)
-        if self.task == 2:
-            terminated = terminated | captured
-        success = state.success | (captured & ~collided)
+        terminated, captured, self_collision = episode_end(cfg, self.task, finite, dist, obstacle_dist, self_dist)
+        success = state.success | captured
 
         terms = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
         r_c, r_o = terms["r_c1"] + terms["r_c2"] + terms["r_c3"], terms["r_o1"] + terms["r_o2"]
@@ -275,5 +290,6 @@ class Env:
 
 
 def make_env(robot: Robot, env_cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int) -> Env:
-    """The environment of Sections IV-V for task 1 or 2; raises ValueError listing every invalid field."""
+    """The environment of eqs. (29)-(38) for task 1 or 2 of Section V; raises ValueError listing every
+    invalid field."""
     return Env(robot, env_cfg, ctrl_cfg, task)

@@ -30,7 +30,8 @@ PARKED = (0.0, 0.0, -10.0)  # where task 1 keeps the unused debris box (m, world
 
 
 def grid_size(n_o: int) -> int | None:
-    """m such that the surface of an m x m x m grid has n_o points (m^3 - (m-2)^3), else None."""
+    """m such that the surface of an m x m x m grid has n_o points (m^3 - (m-2)^3), else None: the b_k
+    layout of eq. (32)."""
     for m in range(2, 32):
         if m**3 - (m - 2) ** 3 == n_o:
             return m
@@ -98,7 +99,8 @@ def surface_points(pos: jnp.ndarray, quat: jnp.ndarray, offsets: jnp.ndarray) ->
 
 
 def box_distance(x: jnp.ndarray, pos: jnp.ndarray, quat: jnp.ndarray, half_size) -> jnp.ndarray:
-    """Signed distance of points x (..., 3) to the box surface (negative inside); a task-2 geometry check."""
+    """Signed distance of points x (..., 3) to the box surface (negative inside); the exact counterpart
+    of the point distances of eqs. (37)-(38), used to place the task-2 box (Section V.B)."""
     local = jnp.abs((x - pos) @ jaxlie.SO3(quat).as_matrix()) - jnp.asarray(half_size)
     return jnp.linalg.norm(jnp.maximum(local, 0.0), axis=-1) + jnp.minimum(local.max(axis=-1), 0.0)
 
@@ -126,7 +128,7 @@ def _random_unit(key: jax.Array) -> jnp.ndarray:
 
 
 def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray) -> TaskState:
-    """Task 1 start: capture point uniform in the workspace ball, velocity of speed 0.02 m/s in a random
+    """Task 1 start (Section V.A): capture point uniform in the workspace ball, velocity of speed 0.02 m/s in a random
     direction, identity orientation; debris parked."""
     k_dir, k_rad, k_vel = jax.random.split(key, 3)
     radius = cfg.workspace_radius * jax.random.uniform(k_rad) ** (1.0 / 3.0)
@@ -141,8 +143,8 @@ def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray) -> TaskStat
 
 
 def advance_task1(key: jax.Array, cfg: TaskConfig, state: TaskState, center: jnp.ndarray, dt: float) -> TaskState:
-    """Task 1 random walk over one control period dt: turn the velocity direction, mirror it at the
-    workspace ball, move the point (speed stays capture_speed)."""
+    """Task 1 random walk at 0.02 m/s (Section V.A) over one control period dt: turn the velocity
+    direction, mirror it at the workspace ball, move the point (speed stays capture_speed)."""
     direction = _unit(_unit(state.capture_vel) + cfg.walk_turn * jax.random.normal(key, (3,)))
     vel = cfg.capture_speed * direction
     moved = state.capture_pos + vel * dt

@@ -1,0 +1,65 @@
+"""Checkpoints of the complete training state with orbax: networks, targets, optimizer states, both buffers,
+PER book-keeping, environments, RNG keys, counters, plus the config and the metrics history as JSON.
+
+orbax writes each step into a temporary directory and renames it when complete, so a process killed during a
+write leaves the previous checkpoint readable.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import orbax.checkpoint as ocp
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable, or does not match the code's configuration."""
+
+
+def manager(directory: pathlib.Path, keep: int = 3) -> ocp.CheckpointManager:
+    return ocp.CheckpointManager(directory.resolve(),
+                                 options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True))
+
+
+def _nonempty(tree) -> dict:
+    """The leaves of `tree` that hold data, keyed by position (orbax cannot store zero-size arrays)."""
+    return {str(i): leaf for i, leaf in enumerate(jax.tree.leaves(tree)) if leaf.size > 0}
+
+
+def save(mngr: ocp.CheckpointManager, step: int, carry, meta: dict) -> None:
+    """Write `carry` (any pytree of arrays) and `meta` (JSON) as checkpoint `step` and wait until it is complete."""
+    mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(_nonempty(carry)),
+                                            meta=ocp.args.JsonSave(meta)))
+    mngr.wait_until_finished()
+
+
+def read_meta(mngr: ocp.CheckpointManager, step: int | None = None) -> tuple[int, dict]:
+    """The step number and JSON metadata of checkpoint `step` (latest if None)."""
+    step = mngr.latest_step() if step is None else step
+    if step is None:
+        raise CheckpointError(f"no checkpoint in {mngr.directory}")
+    try:
+        meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+    except Exception as e:  # orbax raises many types for a damaged directory
+        raise CheckpointError(f"checkpoint {step} in {mngr.directory} is unreadable: {e}") from None
+    return step, meta
+
+
+def restore(mngr: ocp.CheckpointManager, step: int, like):
+    """Checkpoint `step`'s state, restored into the structure, shapes and dtypes of the pytree `like`."""
+    leaves, treedef = jax.tree.flatten(like)
+    try:
+        stored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_nonempty(like))))["state"]
+    except Exception as e:
+        raise CheckpointError(f"checkpoint {step} in {mngr.directory} does not match this configuration "
+                              f"(observation layout or network sizes differ, or the files are damaged): {e}") from None
+    return jax.tree.unflatten(treedef, [stored.get(str(i), jnp.zeros(leaf.shape, leaf.dtype))
+                                        for i, leaf in enumerate(leaves)])
+
+
+def config_to_json(cfg) -> dict:
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))

@@ -1,0 +1,91 @@
+"""The complete, typed training configuration and its presets; validated before anything compiles."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from mjx_debris.controller import ControllerConfig
+from mjx_debris.env import EnvConfig
+from mjx_debris.model import ModelConfig
+from mjx_debris.replay import ReplayConfig
+from mjx_debris.td3 import TD3Config
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """The training loop (Brax rhythm: one jit-compiled epoch = collect K steps, then G updates)."""
+
+    num_envs: int = 1024  # parallel manipulators per seed
+    seeds: int = 4  # independent runs, vmapped in one process (the paper ran 4)
+    batch_size: int = 256  # minibatch N
+    steps_per_epoch: int = 10  # K agent steps from every env per epoch
+    updates_per_epoch: int = 10  # G gradient updates per epoch
+    task1_episodes: int = 1500  # per env; the paper converged after ~1200
+    task2_episodes: int = 400  # per env; the paper converged after ~200-300
+    warmup_epochs: int = 5  # uniform random actions before the actor acts
+    checkpoint_every: int = 50  # epochs (also at the end of each task)
+    max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
+    seed: int = 0
+
+    def problems(self) -> list[str]:
+        out = []
+        for name in ("num_envs", "seeds", "batch_size", "steps_per_epoch", "updates_per_epoch", "task1_episodes",
+                     "task2_episodes", "checkpoint_every"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value > 0):
+                out.append(f"train.{name}={value}: must be an integer > 0")
+        if not 0.0 <= self.max_skipped_fraction <= 1.0:
+            out.append(f"train.max_skipped_fraction={self.max_skipped_fraction}: must be in [0, 1]")
+        if not (isinstance(self.warmup_epochs, int) and self.warmup_epochs >= 0):
+            out.append(f"train.warmup_epochs={self.warmup_epochs}: must be an integer >= 0")
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    model: ModelConfig = ModelConfig()
+    controller: ControllerConfig = ControllerConfig()
+    env: EnvConfig = EnvConfig()
+    td3: TD3Config = TD3Config()
+    replay: ReplayConfig = ReplayConfig()
+    train: LoopConfig = LoopConfig()
+
+    def problems(self) -> list[str]:
+        out = (self.model.problems() + self.controller.problems() + self.env.problems() + self.td3.problems()
+               + self.replay.problems() + self.train.problems())
+        if not out:
+            rows = self.replay.capacity_per_env * self.train.num_envs
+            if self.train.batch_size > rows:
+                out.append(f"train.batch_size={self.train.batch_size}: larger than the replay buffer "
+                           f"(replay.capacity_per_env * train.num_envs = {rows})")
+            if self.replay.capacity_per_env < self.replay.episodes_per_interval * self.env.episode_steps:
+                out.append(f"replay.capacity_per_env={self.replay.capacity_per_env}: must hold the last "
+                           f"E_p episodes of an env (replay.episodes_per_interval * env.episode_steps = "
+                           f"{self.replay.episodes_per_interval * self.env.episode_steps}) for PER ranking")
+        return out
+
+
+SMOKE = Config(
+    env=EnvConfig(episode_steps=20),
+    td3=TD3Config(actor_hidden=(64, 64), capture_hidden=(64, 64), obstacle_hidden=(64, 64)),
+    replay=ReplayConfig(capacity_per_env=200, priority_capacity=4096, episodes_per_interval=4),
+    train=LoopConfig(num_envs=16, seeds=2, batch_size=128, steps_per_epoch=10, updates_per_epoch=10,
+                     task1_episodes=30, task2_episodes=8, warmup_epochs=2, checkpoint_every=20),
+)
+PRESETS = {"paper": Config(), "smoke": SMOKE}
+
+
+def from_dict(cls, values: dict):
+    """Rebuild a (nested) config dataclass from `dataclasses.asdict` output read back from JSON."""
+    defaults = cls()
+    kwargs = {}
+    for field in dataclasses.fields(cls):
+        if field.name not in values:
+            continue
+        value, default = values[field.name], getattr(defaults, field.name)
+        if dataclasses.is_dataclass(default):
+            value = from_dict(type(default), value)
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[field.name] = value
+    return cls(**kwargs)

@@ -1,0 +1,65 @@
+"""The paper's figures from the metrics history: capture reward per episode for each seed with the mean in
+black (Figs. 4-5, one per task) and task-2 success percentage per E_p interval (Fig. 6)."""
+
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _series(history: list[dict], task: int, key: str, num_envs: int):
+    rows = [h for h in history if h["task"] == task]
+    if not rows:
+        return None, None
+    episodes = np.cumsum([np.asarray(h["episodes"], float) for h in rows], axis=0) / num_envs  # (epochs, seeds)
+    values = np.array([h[key] for h in rows], float)
+    has = np.array([h["episodes"] for h in rows]) > 0
+    return episodes, np.where(has, values, np.nan)
+
+
+def reward_figure(history: list[dict], task: int, num_envs: int, path: pathlib.Path) -> pathlib.Path | None:
+    """Capture return per episode (mean over the episodes that ended in each epoch) against episodes per env."""
+    x, y = _series(history, task, "return_c", num_envs)
+    if x is None:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for s in range(y.shape[1]):
+        ok = ~np.isnan(y[:, s])
+        ax.plot(x[ok, s], y[ok, s], lw=1, alpha=0.6, label=f"seed {s}")
+    ax.plot(x.mean(axis=1), np.nanmean(y, axis=1), color="black", lw=2, label="mean")
+    ax.set_xlabel("episodes per environment instance")
+    ax.set_ylabel("capture reward per episode")
+    ax.set_title(f"Task {task} capture reward")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def success_figure(history: list[dict], num_envs: int, episodes_per_interval: int,
+                   path: pathlib.Path) -> pathlib.Path | None:
+    """Task-2 success percentage per interval of E_p episodes per env (Fig. 6)."""
+    rows = [h for h in history if h["task"] == 2]
+    if not rows:
+        return None
+    done = np.array([h["episodes"] for h in rows], float).sum(axis=1)
+    wins = np.array([np.asarray(h["success_rate"]) * np.asarray(h["episodes"]) for h in rows]).sum(axis=1)
+    interval = (np.cumsum(done) / (num_envs * len(rows[0]["episodes"])) // episodes_per_interval).astype(int)
+    bins = np.unique(interval)
+    pct = [100 * wins[interval == b].sum() / max(done[interval == b].sum(), 1) for b in bins]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.bar(bins + 1, pct, color="tab:green")
+    ax.set_xlabel(f"interval of E_p = {episodes_per_interval} episodes per environment")
+    ax.set_ylabel("successful episodes (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title("Task 2 success percentage with PER")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,219 @@
+"""The host side of training: output directory, progress, metrics files, checkpoints, resume, signals, figures.
+
+Everything between two jit-compiled epochs happens here; nothing here runs inside an epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import pathlib
+import shutil
+import signal
+import sys
+import time
+
+import jax
+import numpy as np
+
+from mjx_debris import checkpoint, model, plots, training
+from mjx_debris.config import Config
+
+
+class RunError(RuntimeError):
+    """A problem the user must fix (bad config, existing output, failed run); printed as one line per problem."""
+
+
+def validate(cfg: Config) -> None:
+    bad = cfg.problems()
+    if bad:
+        raise RunError("invalid configuration:\n  " + "\n  ".join(bad))
+
+
+def prepare_output(out: pathlib.Path, resume: bool, force: bool) -> None:
+    has_run = out.exists() and any(out.iterdir())
+    if resume:
+        if not (out / "checkpoints").is_dir():
+            raise RunError(f"--resume: no checkpoints in {out}")
+        return
+    if has_run and not force:
+        raise RunError(f"{out} already holds a run; pass --resume to continue it or --force to overwrite it")
+    if has_run:
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _to_host(metrics: dict) -> dict:
+    return {k: np.asarray(v).tolist() for k, v in jax.device_get(metrics).items()}
+
+
+class Logger:
+    """metrics.jsonl (one object per epoch, per-seed lists), metrics.csv (one row per epoch and seed), TensorBoard."""
+
+    def __init__(self, out: pathlib.Path, history: list[dict]):
+        self.out = out
+        with open(out / "metrics.jsonl", "w") as f:
+            f.writelines(json.dumps(h) + "\n" for h in history)
+        self.keys = None
+        self.rows = [row for h in history for row in self._rows(h)]
+        self._write_csv()
+        try:
+            from tensorboardX import SummaryWriter
+            self.tb = SummaryWriter(str(out / "tensorboard"))
+        except ImportError:
+            self.tb = None
+
+    @staticmethod
+    def _rows(h: dict):
+        seeds = len(h["episodes"])
+        for s in range(seeds):
+            yield {k: (v[s] if isinstance(v, list) else v) for k, v in h.items()} | {"seed": s}
+
+    def _write_csv(self):
+        if not self.rows:
+            return
+        with open(self.out / "metrics.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(self.rows[0]))
+            w.writeheader()
+            w.writerows(self.rows)
+
+    def log(self, h: dict) -> None:
+        with open(self.out / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(h) + "\n")
+        new = list(self._rows(h))
+        write_header = not (self.out / "metrics.csv").exists()
+        self.rows += new
+        with open(self.out / "metrics.csv", "a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(new[0]))
+            if write_header:
+                w.writeheader()
+            w.writerows(new)
+        if self.tb is not None:
+            for k, v in h.items():
+                if isinstance(v, list):
+                    self.tb.add_scalar(f"task{h['task']}/{k}", float(np.mean(v)), h["env_steps"])
+            self.tb.flush()
+
+
+class Interrupt:
+    """SIGINT/SIGTERM set a flag; the loop checkpoints after the current epoch and exits."""
+
+    def __init__(self):
+        self.requested = False
+        self._old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum, _frame):
+        if self.requested:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.requested = True
+        print(f"\n{signal.Signals(signum).name}: finishing this epoch and writing a checkpoint...", flush=True)
+
+    def restore(self):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+
+
+def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib.Path]:
+    made = [plots.reward_figure(history, 1, cfg.train.num_envs, out / "task1_capture_reward.png"),
+            plots.reward_figure(history, 2, cfg.train.num_envs, out / "task2_capture_reward.png"),
+            plots.success_figure(history, cfg.train.num_envs, cfg.replay.episodes_per_interval,
+                                 out / "task2_success.png")]
+    return [p for p in made if p is not None]
+
+
+def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float:
+    """Episode-weighted `key` over the last `window` epochs of `task` that ended episodes, all seeds together."""
+    rows = [h for h in history if h["task"] == task and sum(h["episodes"]) > 0][-window:]
+    ended = np.array([h["episodes"] for h in rows], float)
+    rate = np.nan_to_num(np.array([h[key] for h in rows], float))
+    return float((rate * ended).sum() / max(ended.sum(), 1))
+
+
+def _progress(task: training.Task, h: dict, rate: float) -> str:
+    return (f"task {h['task']} epoch {h['epoch']:>5}/{task.epochs} | env steps {h['env_steps']:>11,} | "
+            f"{rate:>9,.0f} steps/s | success {np.nanmean(h['success_rate']):.2f} | "
+            f"collision {np.nanmean(h['collision_rate']):.2f} | return_c {np.nanmean(h['return_c']):8.2f} | "
+            f"return_o {np.nanmean(h['return_o']):7.2f}")
+
+
+def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = False) -> dict:
+    """Run (or continue) the whole curriculum; returns the final summary. Raises RunError for user errors."""
+    validate(cfg)
+    prepare_output(out, resume, force)
+    robot = model.load(cfg.model)
+    mngr = checkpoint.manager(out / "checkpoints")
+    meta_cfg = checkpoint.config_to_json(cfg)
+    history, start = [], None
+    if resume:
+        step, meta = checkpoint.read_meta(mngr)
+        if meta["config"] != meta_cfg:
+            raise RunError("--resume: the configuration differs from the checkpoint's; pass the same flags")
+        history, start = meta["history"], (meta["task"], step)
+    else:
+        (out / "config.json").write_text(json.dumps(meta_cfg, indent=2))
+    logger = Logger(out, history)
+    interrupt = Interrupt()
+    key = jax.random.PRNGKey(cfg.train.seed)
+    global_epoch, agents = 0, None
+    try:
+        for task_id in (1, 2):
+            task = training.Task(cfg, robot, task_id)
+            first_epoch = global_epoch
+            k_task = jax.random.fold_in(key, task_id)
+            if start is not None and start[0] > task_id:  # this task finished before the checkpoint
+                global_epoch += task.epochs
+                like = jax.eval_shape(lambda: training.init_seeds(task, k_task, None if task_id == 1 else agents))
+                if start[0] == task_id + 1 and start[1] == global_epoch:
+                    agents = checkpoint.restore(mngr, start[1], like).agent
+                continue
+            if start is not None and start[0] == task_id:
+                like = jax.eval_shape(lambda: training.init_seeds(task, k_task, agents))
+                carry = checkpoint.restore(mngr, start[1], like)
+                print(f"resumed task {task_id} at epoch {int(np.asarray(carry.epoch)[0])} from checkpoint "
+                      f"{start[1]}", flush=True)
+                start = None
+            else:
+                carry = training.init_seeds(task, k_task, agents)
+            done_epochs = int(np.asarray(carry.epoch)[0])
+            global_epoch = first_epoch + done_epochs
+            env_steps = sum(h["env_steps_delta"] for h in history)
+            updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
+            skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
+            for epoch in range(done_epochs, task.epochs):
+                t0 = time.perf_counter()
+                carry, metrics = task.epoch_fn(carry)
+                h = _to_host(metrics)
+                dt = time.perf_counter() - t0
+                global_epoch += 1
+                delta = cfg.train.steps_per_epoch * cfg.train.num_envs * cfg.train.seeds
+                env_steps += delta
+                updates += cfg.train.updates_per_epoch * cfg.train.seeds
+                skipped += float(np.sum(h["skipped_updates"]))
+                h |= {"task": task_id, "epoch": epoch + 1, "env_steps": env_steps, "env_steps_delta": delta,
+                      "seconds": dt}
+                history.append(h)
+                logger.log(h)
+                if epoch < 3 or (epoch + 1) % max(1, task.epochs // 50) == 0 or epoch + 1 == task.epochs:
+                    print(_progress(task, h, delta / dt), flush=True)
+                last = epoch + 1 == task.epochs
+                failing = skipped > cfg.train.max_skipped_fraction * updates
+                if last or failing or interrupt.requested or (epoch + 1) % cfg.train.checkpoint_every == 0:
+                    checkpoint.save(mngr, global_epoch, carry,
+                                    {"task": task_id, "config": meta_cfg, "history": history})
+                if failing:
+                    raise RunError(f"{skipped:.0f} of {updates} gradient updates were non-finite (more than "
+                                   f"train.max_skipped_fraction={cfg.train.max_skipped_fraction}); stopped with a "
+                                   f"checkpoint in {out / 'checkpoints'}")
+                if interrupt.requested:
+                    print(f"checkpoint {global_epoch} written; resume with:\n  "
+                          f"{' '.join([sys.executable] + sys.argv)} --resume".replace(" --force", ""), flush=True)
+                    return {"interrupted": True, "checkpoint": global_epoch}
+            agents = carry.agent
+    finally:
+        interrupt.restore()
+    made = figures(out, cfg, history)
+    summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
+               **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
+               "figures": [str(p) for p in made], "checkpoint": global_epoch}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,139 @@
+"""The training loop (paper Sections III-V): one jit-compiled epoch = lax.scan of K collection steps from all
+envs, then G TD3 updates, vmapped over seeds; the two-task curriculum on top.
+
+Task 1 trains mu(s_c) and Q_c without PER; task 2 starts a new actor mu(s_c, s_o), keeps Q_c frozen, trains
+Q_o and samples minibatches from B and B_p by eq. (42). Python runs only between epochs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from mjx_debris import env as env_lib
+from mjx_debris import replay, td3
+from mjx_debris.config import Config
+from mjx_debris.model import Robot
+
+ACTION_DIM = 6
+
+
+@struct.dataclass
+class Carry:
+    """One seed's complete training state for one task: everything a checkpoint must hold."""
+
+    agent: td3.TD3State
+    env: env_lib.State  # leaves with a leading num_envs axis
+    buffer: replay.UniformBuffer
+    priority: replay.PriorityBuffer
+    per: replay.PERState
+    episode_id: jnp.ndarray  # (num_envs,) per-env episode counter
+    epoch: jnp.ndarray  # int32 epochs done in this task
+    key: jax.Array
+
+
+class Task:
+    """The jit-compiled pieces of one curriculum task, for a fixed config."""
+
+    def __init__(self, cfg: Config, robot: Robot, task: int):
+        self.cfg, self.robot, self.task = cfg, robot, task
+        self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
+        self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
+        self.epochs = math.ceil((cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes)
+                                * cfg.env.episode_steps / cfg.train.steps_per_epoch)
+        self.epoch_fn = jax.jit(jax.vmap(self._epoch), donate_argnums=0)
+
+    def _stored_obs_o(self, obs_o: jnp.ndarray) -> jnp.ndarray:
+        return obs_o if self.task == 2 else jnp.zeros(obs_o.shape[:-1] + (0,), obs_o.dtype)
+
+    def init(self, key: jax.Array, agent: td3.TD3State | None = None) -> Carry:
+        """A seed's state at the start of the task; `agent` is the task-1 agent when starting task 2."""
+        k_agent, k_env, key = jax.random.split(key, 3)
+        if self.task == 1:
+            agent = td3.init(k_agent, self.cfg.td3, env_lib.OBS_C_SIZE, 0, ACTION_DIM, use_obstacle=False)
+        else:
+            agent = td3.new_task2_state(k_agent, agent, self.cfg.td3, env_lib.OBS_C_SIZE, self.obs_o_dim,
+                                        ACTION_DIM)
+        num_envs = self.cfg.train.num_envs
+        env_state = jax.vmap(self.env.reset)(jax.random.split(k_env, num_envs))
+        example = td3.Transition(
+            obs_c=env_state.obs_c[0], obs_o=self._stored_obs_o(env_state.obs_o[0]), action=jnp.zeros(ACTION_DIM),
+            reward_c=jnp.zeros(()), reward_o=jnp.zeros(()), next_obs_c=env_state.obs_c[0],
+            next_obs_o=self._stored_obs_o(env_state.obs_o[0]), discount=jnp.zeros(()))
+        buffer, priority, per = replay.init(self.cfg.replay, example, num_envs)
+        return Carry(agent=agent, env=env_state, buffer=buffer, priority=priority, per=per,
+                     episode_id=jnp.zeros(num_envs, jnp.int32), epoch=jnp.zeros((), jnp.int32), key=key)
+
+    def _collect(self, c: Carry, _):
+        """Algorithm 1 line 3: act with exploration noise, step every env, store, book-keep episodes."""
+        cfg, num_envs = self.cfg, self.cfg.train.num_envs
+        key, k_act, k_rand = jax.random.split(c.key, 3)
+        policy = td3.act(c.agent, c.env.obs_c, c.env.obs_o, k_act, cfg.td3.exploration_noise,
+                         use_obstacle=self.task == 2)
+        random = jax.random.uniform(k_rand, (num_envs, ACTION_DIM), minval=-1.0, maxval=1.0)
+        action = jnp.where(c.epoch < cfg.train.warmup_epochs, random, policy)
+        s = jax.vmap(self.env.step)(c.env, action)
+        transition = td3.Transition(
+            obs_c=c.env.obs_c, obs_o=self._stored_obs_o(c.env.obs_o), action=action, reward_c=s.reward_c,
+            reward_o=s.reward_o, next_obs_c=s.final_obs_c, next_obs_o=self._stored_obs_o(s.final_obs_o),
+            discount=1.0 - s.terminated.astype(jnp.float32))
+        buffer = replay.add_uniform(c.buffer, transition, c.episode_id)
+        done = s.terminated | s.truncated
+        per = c.per
+        if self.task == 2:
+            per = replay.record_episodes(per, done, c.episode_id, s.final["success"],
+                                         s.final["return_c"] + s.final["return_o"])
+        success = done & s.final["success"]
+        stats = {
+            "episodes": jnp.sum(done), "return_c": jnp.sum(jnp.where(done, s.final["return_c"], 0.0)),
+            "return_o": jnp.sum(jnp.where(done, s.final["return_o"], 0.0)), "successes": jnp.sum(success),
+            "collisions": jnp.sum(done & s.terminated & ~s.final["success"] & ~s.metrics["nan"]),
+            "self_collision_steps": jnp.sum(s.metrics["self_collision"]), "nan_resets": jnp.sum(s.metrics["nan"]),
+            "distance": jnp.mean(s.metrics["distance"]),
+        }
+        c = c.replace(env=s, buffer=buffer, per=per, episode_id=c.episode_id + done.astype(jnp.int32), key=key)
+        return c, stats
+
+    def _learn(self, c: Carry, _):
+        """Algorithm 1 lines 4-5: a minibatch (mixed B/B_p by eq. 42 in task 2) and one TD3 update."""
+        key, k_sample, k_update = jax.random.split(c.key, 3)
+        n = self.cfg.train.batch_size
+        if self.task == 1:
+            batch = replay.sample_uniform(c.buffer, k_sample, n)
+        else:
+            batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
+        agent, metrics = td3.update(c.agent, batch, k_update, self.cfg.td3, train_capture=self.task == 1,
+                                    use_obstacle=self.task == 2)
+        return c.replace(agent=agent, key=key), metrics
+
+    def _epoch(self, c: Carry):
+        """One epoch for one seed; metrics reduced on device."""
+        c, stats = jax.lax.scan(self._collect, c, None, length=self.cfg.train.steps_per_epoch)
+        c, learn = jax.lax.scan(self._learn, c, None, length=self.cfg.train.updates_per_epoch)
+        if self.task == 2:
+            per, priority = replay.rank_and_transfer(c.per, c.buffer, c.priority)
+            c = c.replace(per=per, priority=priority)
+        totals = jax.tree.map(jnp.sum, stats)
+        ended = totals["episodes"]
+        per_episode = lambda total: jnp.where(ended > 0, total / jnp.maximum(ended, 1), jnp.nan)  # noqa: E731
+        metrics = {
+            "episodes": ended, "return_c": per_episode(totals["return_c"]),
+            "return_o": per_episode(totals["return_o"]), "success_rate": per_episode(totals["successes"]),
+            "collision_rate": per_episode(totals["collisions"]),
+            "self_collision_steps": totals["self_collision_steps"], "nan_resets": totals["nan_resets"],
+            "distance": jnp.mean(stats["distance"]), "skipped_updates": jnp.sum(learn["skipped"]),
+            "lambda": c.per.lam, "psi": c.per.psi, "priority_size": c.priority.size,
+            **{k: jnp.mean(v) for k, v in learn.items() if k not in ("skipped", "actor_updated")},
+        }
+        return c.replace(epoch=c.epoch + 1), metrics
+
+
+def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:
+    """The vmapped carry of all seeds (leading axis = seed)."""
+    keys = jax.random.split(key, task.cfg.train.seeds)
+    if agents is None:
+        return jax.jit(jax.vmap(task.init))(keys)
+    return jax.jit(jax.vmap(task.init))(keys, agents)

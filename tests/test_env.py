@@ -1,0 +1,282 @@
+"""Environment of Sections IV-V: observation layout, reward terms (34)-(38), episode bookkeeping, task geometry.
+
+One compiled task-1 reset/step (batch 4) is shared by the module; the pure pieces are tested on hand cases.
+"""
+
+import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
+
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+import pytest
+
+from mjx_debris import controller as C
+from mjx_debris import env as E
+from mjx_debris import kinematics as K
+from mjx_debris import tasks as T
+
+BATCH = 4
+
+
+@pytest.fixture(scope="module")
+def env1(robot):
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=1)
+    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+
+
+@pytest.fixture(scope="module")
+def started(env1):
+    _, reset, _ = env1
+    return reset(jax.random.split(jax.random.key(0), BATCH))
+
+
+def test_config_problems(robot):
+    assert E.EnvConfig().problems() == []
+    bad = E.EnvConfig(k_o5=-1.0, zeta=0.0, n_l=1, k_c1=-2.0, task=T.TaskConfig(n_o=27)).problems()
+    assert "env.k_o5=-1.0: must be > 0" in bad
+    assert "env.zeta=0.0: must be > 0" in bad
+    assert "env.n_l=1: must be >= 2" in bad
+    assert "env.k_c1=-2.0: must be >= 0" in bad
+    assert any(m.startswith("env.task.n_o=27") for m in bad) and len(bad) == 5
+    with pytest.raises(ValueError, match="env.k_o5=-1.0"):
+        E.make_env(robot, E.EnvConfig(k_o5=-1.0), C.ControllerConfig(), task=1)
+    with pytest.raises(ValueError, match="multiple of the model timestep 0.005"):
+        E.make_env(robot, E.EnvConfig(control_period=0.0123), C.ControllerConfig(), task=1)
+    with pytest.raises(ValueError, match="must be 1 or 2"):
+        E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=3)
+
+
+def test_observation_sizes_and_layout(env1, started):
+    env, _, _ = env1
+    s = started
+    assert s.obs_c.shape == (BATCH, 38)
+    assert s.obs_o.shape == (BATCH, 3 + 7 * 3 * 3 + 26 * 3) == (BATCH, env.obs_o_size)
+    # s_c layout (30): phi, phidot, P_ee, ..., P_tar; the arm starts at HOME +- 0.2 rad, at rest
+    np.testing.assert_array_less(np.abs(np.asarray(s.obs_c[:, :7]) - np.asarray(E.HOME)), 0.2 + 1e-6)
+    np.testing.assert_allclose(s.obs_c[:, 7:14], 0.0, atol=1e-6)
+    np.testing.assert_allclose(s.obs_c[:, 26:29], s.task.capture_pos)
+    # s_o (31): P_o, then link points whose first is P_1 (joint 1, 0.1575 m above the 1 m base's top face)
+    np.testing.assert_allclose(s.obs_o[:, :3], s.task.debris_pos)
+    np.testing.assert_allclose(s.obs_o[:, 3:6], np.tile([0.0, 0.0, 0.6575], (BATCH, 1)), atol=1e-5)
+    # the capture point and the debris are written into the mocap bodies
+    np.testing.assert_allclose(s.data.mocap_pos[:, env.robot.idx.capture_mocap], s.task.capture_pos)
+    np.testing.assert_allclose(s.data.mocap_pos[:, env.robot.idx.debris_mocap], s.task.debris_pos)
+
+
+def test_link_points_eq33():
+    p = jnp.asarray(np.arange(8)[:, None] * np.array([1.0, 0.0, 0.0]) + np.array([0.0, 0.0, 1.0]))
+    pts = np.asarray(E.link_points(p, 2))  # L_i1 = P_i, L_i2 = midpoint of P_i P_{i+1}
+    assert pts.shape == (14, 3)
+    np.testing.assert_allclose(pts[:, 0], [0, 0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4, 4.5, 5, 5.5, 6, 6.5])
+    np.testing.assert_allclose(pts[:, 2], 1.0)
+    mask = E.self_collision_mask(2)
+    assert mask[0, 4] and not mask[0, 3] and not mask[1, 2]  # links 1-3 checked, 1-2 adjacent skipped
+
+
+def test_surface_points_eq32():
+    h = (0.15, 0.25, 0.1)
+    b = T.surface_offsets(h, 26)
+    assert b.shape == (26, 3)
+    kinds = np.sum(np.abs(b) > 0, axis=1)  # 3 nonzero: corner, 2: edge midpoint, 1: face centre
+    assert [np.sum(kinds == k) for k in (1, 2, 3)] == [6, 12, 8]
+    quat = jaxlie.SO3.from_z_radians(np.pi / 2).wxyz  # x -> y, y -> -x
+    pts = np.asarray(T.surface_points(jnp.array([1.0, 2.0, 3.0]), quat, jnp.asarray(b)))
+    i = int(np.flatnonzero(np.isclose(b, [0.15, 0.0, 0.0]).all(axis=1))[0])
+    np.testing.assert_allclose(pts[i], [1.0, 2.15, 3.0], atol=1e-6)
+    j = int(np.flatnonzero(np.isclose(b, [0.15, 0.25, 0.1]).all(axis=1))[0])
+    np.testing.assert_allclose(pts[j], [0.75, 2.15, 3.1], atol=1e-6)
+    assert T.surface_offsets(h, 56).shape == (56, 3)
+
+
+def test_reward_terms_hand_cases():
+    cfg = E.EnvConfig(k_c1=2.0, k_c2=10.0, k_c3=5.0, k_c4=0.02, k_o1=3.0, k_o2=0.02, k_o3=0.01, k_o4=7.0,
+                      k_o5=0.05, zeta=0.05)
+    link = jnp.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    far_surf = jnp.array([[0.1, 0.0, 0.0], [5.0, 5.0, 5.0]])  # nearest pair 0.1 m apart
+    r = E.reward_terms(cfg, jnp.zeros(3), jnp.array([0.0, 0.04, 0.0]), jnp.array(0.01), link, far_surf, True)
+    assert float(r["r_c1"]) == pytest.approx(-2.0 * 0.04, rel=1e-6)
+    assert float(r["r_c2"]) == 10.0  # 0.04 <= zeta
+    assert float(r["r_c3"]) == -5.0  # lambda 0.01 <= k_c4
+    assert float(r["r_o1"]) == pytest.approx(-3.0 * np.exp(-(0.1 - 0.02) ** 2 / 0.01), rel=1e-5)
+    assert float(r["r_o2"]) == 0.0  # 0.1 > k_o5
+    near_surf = jnp.array([[1.03, 0.0, 0.0], [5.0, 5.0, 5.0]])  # 0.03 m from the second link point
+    r = E.reward_terms(cfg, jnp.zeros(3), jnp.array([0.3, 0.0, 0.0]), jnp.array(0.5), link, near_surf, True)
+    assert float(r["r_c1"]) == pytest.approx(-0.6, rel=1e-6)
+    assert float(r["r_c2"]) == 0.0 and float(r["r_c3"]) == 0.0
+    assert float(r["r_o1"]) == pytest.approx(-3.0 * np.exp(-(0.03 - 0.02) ** 2 / 0.01), rel=1e-4)
+    assert float(r["r_o2"]) == -7.0
+    r = E.reward_terms(cfg, jnp.zeros(3), jnp.array([0.3, 0.0, 0.0]), jnp.array(0.5), link, near_surf, False)
+    assert float(r["r_o1"]) == 0.0 and float(r["r_o2"]) == 0.0  # task 1: no obstacle
+
+
+def test_task1_random_walk_keeps_speed_and_ball():
+    cfg = T.TaskConfig()
+    centre = jnp.array([0.6, 0.0, 0.9])
+
+    @jax.jit
+    def walk(key):
+        s0 = T.init_task1(key, cfg, centre)
+        step = lambda s, k: (lambda s: (s, (s.capture_pos, s.capture_vel)))(T.advance_task1(k, cfg, s, centre, 0.1))
+        return jax.lax.scan(step, s0, jax.random.split(key, 3000))[1]
+
+    pos, vel = (np.asarray(x) for x in walk(jax.random.key(3)))
+    np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
+    radius = np.linalg.norm(pos - np.asarray(centre), axis=1)
+    assert radius.max() <= 0.2 + 0.02 * 0.1 + 1e-6  # one step past the ball at most, then mirrored back
+    assert radius.max() > 0.18  # it does explore the ball (300 s at 2 cm/s)
+    cos = np.sum(vel[1:] * vel[:-1], axis=1) / 0.02**2
+    assert 0.2 < cos.mean() < 0.95  # the direction is redrawn around the old one every step
+
+
+def test_segment_box_intersection_hand_cases():
+    q, h = jnp.array([1.0, 0.0, 0.0, 0.0]), (0.5, 0.5, 0.5)
+    hit = lambda a, b: bool(T.segment_hits_box(jnp.array(a), jnp.array(b), jnp.zeros(3), q, h))
+    assert hit([-2.0, 0.0, 0.0], [2.0, 0.0, 0.0])
+    assert not hit([-2.0, 0.6, 0.0], [2.0, 0.6, 0.0])  # passes beside
+    assert not hit([-2.0, 0.0, 0.0], [-0.6, 0.0, 0.0])  # stops short
+    assert hit([-2.0, -2.0, 0.0], [0.0, 0.0, 0.0])  # diagonal, ends inside
+    assert not hit([-2.0, 0.0, 0.0], [0.0, 2.0, 0.0])  # diagonal, misses the corner (x + 2 = y)
+    d = T.box_distance(jnp.array([[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [1.5, 1.5, 0.5]]), jnp.zeros(3), q, h)
+    np.testing.assert_allclose(d, [-0.5, 1.0, np.sqrt(2.0)], atol=1e-6)
+
+
+def test_task2_box_lies_across_the_start_line(robot):
+    """Over 256 resets from HOME, the box crosses the segment start ee -> capture point in >= 98% (measured
+    100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff, and
+    the arm starts clear of the box."""
+    cfg = T.TaskConfig()
+    frames = K.forward_kinematics(robot, jnp.zeros(robot.mj.nq).at[3].set(1.0).at[robot.idx.arm_qpos].set(
+        jnp.asarray(E.HOME)))
+    ee, shoulder = frames[-1, :3, 3], frames[1, :3, 3]
+    links = E.link_points(frames[:, :3, 3], 3)
+    s = jax.jit(jax.vmap(lambda k: T.init_task2(k, cfg, ee, shoulder, links, 0.5)))(
+        jax.random.split(jax.random.key(7), 256))
+    blocked = np.asarray(s.blocked)
+    assert blocked.mean() >= 0.98, blocked.mean()
+    hits = jax.vmap(lambda p, c, q: T.segment_hits_box(ee, p, c, q, cfg.box_half_size))(
+        s.capture_pos, s.debris_pos, s.debris_quat)
+    assert np.all(np.asarray(hits)[blocked])
+    standoff = jax.vmap(lambda p, c, q: T.box_distance(p, c, q, cfg.box_half_size))(
+        s.capture_pos, s.debris_pos, s.debris_quat)
+    np.testing.assert_allclose(np.asarray(standoff), cfg.capture_standoff, atol=1e-5)
+    arm = jnp.concatenate([links, ee[None]])
+    clear = jax.vmap(lambda c, q: T.box_distance(arm, c, q, cfg.box_half_size).min())(s.debris_pos, s.debris_quat)
+    assert np.all(np.asarray(clear)[blocked] > cfg.clearance)
+    dist = np.linalg.norm(np.asarray(s.capture_pos - ee), axis=1)
+    assert np.all((dist >= 0.4 - 1e-6) & (dist <= 0.55 + 1e-6))
+
+
+def test_truncation_and_auto_reset_keep_final_obs(env1, started):
+    env, _, step = env1
+    n = env.cfg.episode_steps
+    s = started.replace(episode_length=jnp.array([n - 1, n - 1, 0, 5], jnp.int32))
+    out = step(s, jnp.zeros((BATCH, 6)))
+    np.testing.assert_array_equal(out.truncated, [True, True, False, False])
+    np.testing.assert_array_equal(out.terminated, False)
+    np.testing.assert_array_equal(out.episode_length, [0, 0, 1, 6])
+    np.testing.assert_array_equal(out.final["length"], [n, n, 1, 6])
+    np.testing.assert_array_equal(out.return_c[:2], 0.0)
+    np.testing.assert_allclose(out.final["return_c"], out.reward_c)
+    # the true last observation survives the reset; the new one starts a fresh episode at rest
+    assert np.all(np.abs(np.asarray(out.final_obs_c[:2] - out.obs_c[:2])).max(axis=1) > 1e-3)
+    np.testing.assert_array_equal(out.final_obs_c[2:], out.obs_c[2:])
+    np.testing.assert_allclose(out.obs_c[:2, 7:14], 0.0, atol=1e-6)
+    moved = np.linalg.norm(np.asarray(out.final_obs_c[:, 26:29] - s.task.capture_pos), axis=1)
+    np.testing.assert_allclose(moved, 0.02 * 0.1, rtol=1e-3)  # P_tar of the last step: one period at 2 cm/s
+    np.testing.assert_allclose(out.data.mocap_pos[:, env.robot.idx.capture_mocap], out.task.capture_pos)
+    assert np.all(np.isfinite(np.asarray(out.rewards["r_c1"])))
+
+
+def test_nan_instance_is_reset_and_isolated(env1, started):
+    _, _, step = env1
+    clean = step(started, jnp.zeros((BATCH, 6)))
+    poisoned = started.replace(data=started.data.replace(qvel=started.data.qvel.at[0].set(jnp.nan)))
+    out = step(poisoned, jnp.zeros((BATCH, 6)))
+    assert bool(out.metrics["nan"][0]) and int(out.metrics["nan_resets"][0]) == 1
+    assert bool(out.terminated[0]) and not bool(out.success[0]) and int(out.episode_length[0]) == 0
+    for name in ("r_c1", "r_c2", "r_c3", "r_o1", "r_o2"):
+        assert float(out.rewards[name][0]) == 0.0
+    np.testing.assert_array_equal(out.final_obs_c[0], started.obs_c[0])  # last finite observation
+    leaves = jax.tree.leaves(out)
+    assert all(np.all(np.isfinite(np.asarray(x[0]))) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating))
+    # the other instances step exactly as without the poisoned one
+    for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(clean)):
+        if jnp.issubdtype(a.dtype, jnp.number) or a.dtype == bool:
+            np.testing.assert_array_equal(np.asarray(a[1:]), np.asarray(b[1:]))
+    np.testing.assert_array_equal(out.metrics["nan_resets"][1:], 0)
+    np.testing.assert_array_equal(out.episode_length[1:], 1)
+
+
+def test_straight_line_policy_reaches_the_moving_capture_point(env1, started):
+    """Action = ee-body-frame twist toward P_tar (from s_c only), speed min(0.2, 2 dist) m/s: the
+    action -> eq. (29) -> controller -> physics chain brings every ee within zeta (0.05 m) within 6 s."""
+    env, _, step = env1
+    cfg = env.cfg
+
+    @jax.jit
+    @jax.vmap
+    def policy(obs_c):
+        err = obs_c[26:29] - obs_c[14:17]
+        dist = jnp.linalg.norm(err)
+        v_world = err / dist * jnp.minimum(cfg.max_linear_twist, 2.0 * dist) + obs_c[29:32]
+        rot = jaxlie.SO3.from_rpy_radians(obs_c[20], obs_c[21], obs_c[22])
+        return jnp.concatenate([(rot.inverse() @ v_world) / cfg.max_linear_twist, jnp.zeros(3)])
+
+    s, dist, bonus = started, [], []
+    for _ in range(60):
+        s = step(s, policy(s.obs_c))
+        dist.append(np.asarray(s.metrics["distance"]))
+        bonus.append(np.asarray(s.rewards["r_c2"]))
+    dist, bonus = np.array(dist), np.array(bonus)
+    assert np.all(dist.min(axis=0) <= cfg.zeta), dist.min(axis=0)
+    assert np.all(np.asarray(s.success)) and not np.any(np.asarray(s.terminated))  # task 1: contact does not end
+    np.testing.assert_array_equal(bonus, np.where(dist <= cfg.zeta, cfg.k_c2, 0.0))
+    assert np.all(dist[-10:] <= cfg.zeta)  # and it keeps tracking the point
+
+
+def test_episode_end_hand_cases():
+    cfg = E.EnvConfig(zeta=0.05, k_o5=0.05, self_collision_distance=0.05)
+    yes, no = jnp.array(True), jnp.array(False)
+    end = lambda task, finite, dist, obst, self_d, c=cfg: tuple(
+        bool(x) for x in E.episode_end(c, task, finite, jnp.array(dist), jnp.array(obst), jnp.array(self_d)))
+    assert end(1, yes, 0.01, 0.01, 0.2) == (False, True, False)  # task 1: contact neither ends nor collides
+    assert end(2, yes, 0.01, 0.2, 0.2) == (True, True, False)  # task 2: capture ends it, a success
+    assert end(2, yes, 0.3, 0.04, 0.2) == (True, False, False)  # task 2: collision ends it, a failure
+    assert end(2, yes, 0.01, 0.04, 0.2) == (True, False, False)  # capture while colliding: a failure
+    assert end(2, no, 0.01, 0.2, 0.2) == (True, False, False)  # non-finite physics
+    assert end(1, yes, 0.3, 0.2, 0.01) == (False, False, True)  # self-collision is only a metric by default
+    strict = E.EnvConfig(terminate_on_self_collision=True)
+    assert end(1, yes, 0.3, 0.2, 0.01, strict) == (True, False, True)
+
+
+def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, started):
+    """A box whose +x face centre sits on the elbow P_4: eq. (38) fires, the episode ends as a failure,
+    and the auto-reset draws task-2 starts (Section V.B) that are blocked and collision-free."""
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
+    cfg = env.cfg
+    elbow = started.obs_o[:, 3 + 3 * 3 * 3:3 + 3 * 3 * 3 + 3]  # L_41 = P_4
+    box = started.task.replace(debris_pos=elbow - jnp.array([cfg.task.box_half_size[0], 0.0, 0.0]),
+                               debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)),
+                               capture_vel=jnp.zeros((BATCH, 3)))
+    out = jax.jit(jax.vmap(env.step))(started.replace(task=box), jnp.zeros((BATCH, 6)))
+    assert np.all(np.asarray(out.terminated)) and not np.any(np.asarray(out.truncated))
+    assert not np.any(np.asarray(out.final["success"]))
+    np.testing.assert_array_equal(out.rewards["r_o2"], -cfg.k_o4)
+    gap = np.asarray(out.metrics["obstacle_distance"])
+    assert np.all(gap < 0.01), gap  # the arm holds still under a zero twist
+    np.testing.assert_allclose(out.rewards["r_o1"], -cfg.k_o1 * np.exp(-(gap - cfg.k_o2) ** 2 / cfg.k_o3), rtol=1e-5)
+    np.testing.assert_allclose(out.reward_o, out.rewards["r_o1"] + out.rewards["r_o2"])
+    np.testing.assert_array_equal(out.final["length"], 1)
+    np.testing.assert_array_equal(out.episode_length, 0)
+    # the fresh starts: box across the start line, s_o consistent with the mocap bodies, no start collision
+    assert np.all(np.asarray(out.task.blocked))
+    np.testing.assert_allclose(out.obs_o[:, :3], out.task.debris_pos)
+    surf = jax.vmap(lambda p, q: T.surface_points(p, q, env.offsets))(out.task.debris_pos, out.task.debris_quat)
+    np.testing.assert_allclose(out.obs_o[:, 3 + 63:].reshape(BATCH, 26, 3), surf, atol=1e-6)
+    np.testing.assert_allclose(out.data.mocap_pos[:, robot.idx.debris_mocap], out.task.debris_pos)
+    np.testing.assert_allclose(out.data.mocap_quat[:, robot.idx.capture_mocap], out.task.capture_quat)
+    np.testing.assert_allclose(out.obs_c[:, 29:32], 0.0)  # static capture point
+    links = np.asarray(out.obs_o[:, 3:3 + 63]).reshape(BATCH, 21, 3)
+    start_gap = np.linalg.norm(links[:, :, None] - np.asarray(surf)[:, None], axis=-1).min(axis=(1, 2))
+    assert np.all(start_gap > cfg.k_o5)

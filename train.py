@@ -1,0 +1,65 @@
+"""Train the safe debris-capture policy: the full two-task curriculum on the embedded default config.
+
+    python train.py                      # the paper's curriculum (4 seeds), outputs in runs/default
+    python train.py --preset smoke       # a few minutes on a 2-core CPU
+    python train.py --num-envs 4096 --out runs/big
+    python train.py --out runs/big --resume
+    python train.py --help               # every config field, e.g. --td3.gamma 0.98 --env.k-o5 0.04
+"""
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+
+import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import tyro
+
+from mjx_debris import config
+from mjx_debris.checkpoint import CheckpointError
+from mjx_debris.model import ModelError
+from mjx_debris.run import RunError, train
+
+
+def parse(argv):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                add_help=False)
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--out", default="runs/default")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+    p.add_argument("--num-envs", type=int)
+    p.add_argument("--seeds", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--alpha-c", type=float)
+    p.add_argument("--alpha-o", type=float)
+    flat, rest = p.parse_known_args(argv)
+    if flat.preset not in config.PRESETS:
+        raise RunError(f"--preset {flat.preset!r}: unknown preset; choose one of {sorted(config.PRESETS)}")
+    if "-h" in rest or "--help" in rest:
+        print(__doc__)
+        p.print_help()
+        print("\nEvery config field (nested, from tyro):")
+    cfg = tyro.cli(config.Config, default=config.PRESETS[flat.preset], args=rest, prog="train.py")
+    train_over = {k: v for k, v in (("num_envs", flat.num_envs), ("seeds", flat.seeds),
+                                    ("batch_size", flat.batch_size)) if v is not None}
+    td3_over = {k: v for k, v in (("alpha_c", flat.alpha_c), ("alpha_o", flat.alpha_o)) if v is not None}
+    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **train_over),
+                              td3=dataclasses.replace(cfg.td3, **td3_over))
+    return cfg, flat
+
+
+def main(argv=None):
+    try:
+        cfg, flat = parse(sys.argv[1:] if argv is None else argv)
+        summary = train(cfg, pathlib.Path(flat.out), resume=flat.resume, force=flat.force)
+    except (RunError, ModelError, CheckpointError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
