@@ -127,9 +127,10 @@ def singularity_field_gradient(lam: jnp.ndarray, grad_lambda: jnp.ndarray, lambd
 
 
 def init_state(robot: Robot, d: mjx.Data) -> ControllerState:
-    """Controller state at d (position stage current): zero integral, fresh gradient."""
-    _, grad = K.manipulability_and_gradient(robot, d)
-    return ControllerState(integral=jnp.zeros(6), jac_prev=K.generalized_jacobian(robot, d), grad_lambda=grad)
+    """Controller state at d (position stage current): zero integral; the manipulability gradient is zero
+    until `refresh_gradient`, which `control_period` calls first."""
+    return ControllerState(integral=jnp.zeros(6), jac_prev=K.generalized_jacobian(robot, d),
+                           grad_lambda=jnp.zeros(robot.n_arm))
 
 
 def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data, g_target: jaxlie.SE3,

@@ -139,8 +139,8 @@ def _progress(task: training.Task, h: dict, rate: float) -> str:
 def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = False) -> dict:
     """Run (or continue) the whole curriculum; returns the final summary. Raises RunError for user errors."""
     validate(cfg)
-    prepare_output(out, resume, force)
     robot = model.load(cfg.model)
+    prepare_output(out, resume, force)
     mngr = checkpoint.manager(out / "checkpoints")
     meta_cfg = checkpoint.config_to_json(cfg)
     history, start = [], None

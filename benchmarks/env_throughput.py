@@ -1,0 +1,62 @@
+"""Environment throughput against the raw physics ceiling, in one run on one device.
+
+Usage: python -m benchmarks.env_throughput --batch 256 [--task 1|2] [--steps 10]
+Measures agent steps/s of jit(vmap(env.step)) in a lax.scan (random actions), the physics steps/s that implies
+(agent steps x substeps), and raw mjx.step + jac of the same model and batch (benchmarks/mjx_ceiling.py).
+Prints a table and, last, one JSON line with keys device, batch, agent_steps_per_s, physics_steps_per_s,
+raw_mjx_steps_per_s, ratio.
+"""
+
+import argparse
+import json
+
+import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import jax
+
+from benchmarks.common import device_name, time_compiled
+from benchmarks.mjx_ceiling import batch_data, raw_rollout
+from mjx_debris import controller as C
+from mjx_debris import env as E
+from mjx_debris import model
+
+
+def env_rollout(env, steps):
+    def body(state, key):
+        action = jax.random.uniform(key, (state.obs_c.shape[0], 6), minval=-1.0, maxval=1.0)
+        return jax.vmap(env.step)(state, action), None
+
+    return jax.jit(lambda state, key: jax.lax.scan(body, state, jax.random.split(key, steps))[0])
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, nargs="+", default=[256])
+    p.add_argument("--task", type=int, default=1, choices=(1, 2))
+    p.add_argument("--steps", type=int, default=10, help="agent steps per timed call")
+    p.add_argument("--integrator", default=model.ModelConfig.integrator, choices=sorted(model.INTEGRATORS))
+    a = p.parse_args()
+    robot = model.load(model.ModelConfig(integrator=a.integrator))
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
+    rollout = env_rollout(env, a.steps)
+    raw = raw_rollout(robot, a.steps * env.substeps)
+    results = []
+    for b in a.batch:
+        state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), b))
+        t_env = time_compiled(rollout, state, jax.random.PRNGKey(1))
+        t_raw = time_compiled(raw, batch_data(robot, b))
+        agent = b * a.steps / t_env
+        physics, ceiling = agent * env.substeps, b * a.steps * env.substeps / t_raw
+        results.append({"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,
+                        "agent_steps_per_s": agent, "physics_steps_per_s": physics,
+                        "raw_mjx_steps_per_s": ceiling, "ratio": physics / ceiling})
+    print(f"{'batch':>7} {'agent steps/s':>14} {'physics steps/s':>16} {'raw mjx steps/s':>16} {'ratio':>6}"
+          f"   ({device_name()}, task {a.task}, {a.integrator})")
+    for r in results:
+        print(f"{r['batch']:>7} {r['agent_steps_per_s']:>14,.0f} {r['physics_steps_per_s']:>16,.0f} "
+              f"{r['raw_mjx_steps_per_s']:>16,.0f} {r['ratio']:>6.2f}")
+    for r in results:
+        print(json.dumps(r))
+
+
+if __name__ == "__main__":
+    main()

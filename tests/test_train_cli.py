@@ -1,0 +1,82 @@
+"""train.py: every bad input fails before any compile with one clear line, and never touches existing files."""
+
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+from mjx_debris import config
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def train(*args, cwd=ROOT):
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--num-envs", "0"], "train.num_envs=0: must be an integer > 0"),
+    (["--batch-size", "100000", "--preset", "smoke"], "train.batch_size=100000: larger than the replay buffer"),
+    (["--alpha-c", "0.7", "--alpha-o", "0.7"], "td3.alpha_c+alpha_o=1.4: must equal 1"),
+    (["--alpha-c", "1.5", "--alpha-o", "-0.5"], "td3.alpha_c=1.5"),
+    (["--replay.episodes-per-interval", "0"], "replay.episodes_per_interval=0"),
+    (["--replay.lambda-max", "1.5"], "replay.lambda_max=1.5: must be in [0, 1]"),
+    (["--td3.tau", "0"], "td3.tau=0.0: must be in (0, 1]"),
+    (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
+    (["--env.k-c1", "-1"], "env.k_c1=-1.0: must be >= 0"),
+    (["--env.zeta", "0"], "env.zeta=0.0: must be > 0"),
+    (["--env.k-o5", "0"], "env.k_o5=0.0: must be > 0"),
+    (["--env.n-l", "1"], "env.n_l=1: must be >= 2"),
+    (["--controller.kd", "1", "1", "1", "1", "1", "1", "--controller.ki", "200", "200", "200", "200", "200", "200"],
+     "PID stability condition"),
+    (["--preset", "nonsense"], "unknown preset"),
+    (["--model.mjcf", "/nonexistent.xml"], "MJCF file not found"),
+])
+def test_bad_config_is_one_clear_line(tmp_path, args, message):
+    out = tmp_path / "run"
+    r = train(*args, "--out", str(out))
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    assert not out.exists()
+
+
+def test_malformed_mjcf(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco>")
+    r = train("--model.mjcf", str(bad), "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and "not valid XML" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_unknown_cli_field(tmp_path):
+    r = train("--td3.gama", "0.9", "--out", str(tmp_path / "run"))
+    assert r.returncode == 2
+    assert "gama" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_refuses_to_overwrite_a_run(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.jsonl").write_text("precious\n")
+    r = train("--preset", "smoke", "--out", str(out))
+    assert r.returncode == 2 and "--resume" in r.stderr and "--force" in r.stderr
+    assert (out / "metrics.jsonl").read_text() == "precious\n"
+
+
+def test_resume_needs_checkpoints(tmp_path):
+    r = train("--preset", "smoke", "--out", str(tmp_path / "nothing"), "--resume")
+    assert r.returncode == 2 and "no checkpoints" in r.stderr
+
+
+def test_presets_are_valid_and_default_is_the_paper():
+    assert all(not c.problems() for c in config.PRESETS.values())
+    paper = config.PRESETS["paper"]
+    assert paper.td3.actor_hidden == (800, 800) and paper.td3.capture_hidden == (400, 400)
+    assert paper.td3.obstacle_hidden == (600, 600) and paper.train.seeds == 4
+
+
+def test_config_round_trips_through_json():
+    from mjx_debris.checkpoint import config_to_json
+    assert config.from_dict(config.Config, config_to_json(config.SMOKE)) == config.SMOKE
