@@ -20,6 +20,11 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, unreadable, or does not match the code's configuration."""
 
 
+def _first_line(e: Exception, limit: int = 160) -> str:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def manager(directory: pathlib.Path, keep: int = 3) -> ocp.CheckpointManager:
     return ocp.CheckpointManager(directory.resolve(),
                                  options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True))
@@ -45,7 +50,7 @@ def read_meta(mngr: ocp.CheckpointManager, step: int | None = None) -> tuple[int
     try:
         meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
     except Exception as e:  # orbax raises many types for a damaged directory
-        raise CheckpointError(f"checkpoint {step} in {mngr.directory} is unreadable: {e}") from None
+        raise CheckpointError(f"checkpoint {step} in {mngr.directory} is unreadable: {_first_line(e)}") from None
     return step, meta
 
 
@@ -56,7 +61,8 @@ def restore(mngr: ocp.CheckpointManager, step: int, like):
         stored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_nonempty(like))))["state"]
     except Exception as e:
         raise CheckpointError(f"checkpoint {step} in {mngr.directory} does not match this configuration "
-                              f"(observation layout or network sizes differ, or the files are damaged): {e}") from None
+                              f"(observation layout or network sizes differ, or the files are damaged): "
+                              f"{_first_line(e)}") from None
     return jax.tree.unflatten(treedef, [stored.get(str(i), jnp.zeros(leaf.shape, leaf.dtype))
                                         for i, leaf in enumerate(leaves)])
 

@@ -101,7 +101,8 @@ class State:
     final: dict  # return_c, return_o, length, success of the episode that ended at the last step
     steps: jnp.ndarray  # agent steps since the first reset
     key: jax.Array
-    metrics: dict  # distance, obstacle_distance, self_distance, self_collision, nan, nan_resets
+    metrics: dict  # distance, manipulability, field_active, obstacle_distance, self_distance, self_collision,
+    #                nan, nan_resets
 
 
 def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
@@ -237,7 +238,9 @@ class Env:
                      return_c=zero, return_o=zero, episode_length=count, success=false,
                      final={"return_c": zero, "return_o": zero, "length": count, "success": false},
                      steps=count, key=key,
-                     metrics={"distance": jnp.linalg.norm(obs_c[14:17] - obs_c[26:29]), "obstacle_distance": zero,
+                     metrics={"distance": jnp.linalg.norm(obs_c[14:17] - obs_c[26:29]),
+                              "manipulability": K.manipulability(self.robot, d), "field_active": false,
+                              "obstacle_distance": zero,
                               "self_distance": zero, "self_collision": false, "nan": false,
                               "nan_resets": count})
 
@@ -284,6 +287,8 @@ class Env:
                      final={"return_c": ret_c, "return_o": ret_o, "length": length, "success": success},
                      steps=state.steps + 1, key=key,
                      metrics={"distance": jnp.where(finite, dist, 0.0),
+                              "manipulability": jnp.where(finite, lam, 0.0),
+                              "field_active": finite & jnp.any(info["field_active"]),
                               "obstacle_distance": jnp.where(finite, obstacle_dist, 0.0),
                               "self_distance": jnp.where(finite, self_dist, 0.0), "self_collision": self_collision,
                               "nan": ~finite, "nan_resets": state.metrics["nan_resets"] + (~finite).astype(jnp.int32)})

@@ -42,3 +42,9 @@ def test_flag_set_without_user_flags():
 def test_user_choice_of_the_same_flag_wins():
     flags, _ = run("--xla_cpu_use_fusion_emitters=true")
     assert flags == "--xla_cpu_use_fusion_emitters=true"
+
+
+def test_flag_only_for_jaxlib_0_10():
+    """jaxlib 0.11's XLA aborts on the flag (seen on the GPU image), so it is set for 0.10 only."""
+    assert mjx_debris.needs_cpu_flag("0.10.2")
+    assert not mjx_debris.needs_cpu_flag("0.11.2") and not mjx_debris.needs_cpu_flag("")

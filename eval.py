@@ -1,0 +1,69 @@
+"""Measure a saved policy: success, collision and tracking statistics, a JSON report and optionally a video.
+
+    python eval.py runs/default                       # latest checkpoint of a run, its task
+    python eval.py runs/default --episodes 256 --scenario heavy_base
+    python eval.py runs/default --video out.mp4
+The last stdout line is one JSON object with success_rate, collision_rate, mean_final_distance, episodes.
+"""
+
+import argparse
+import json
+import pathlib
+import sys
+
+import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+
+
+def table(report: dict) -> str:
+    keys = [k for k in report["overall"] if k != "episodes"]
+    rows = [("seed " + str(i), p) for i, p in enumerate(report["per_seed"])] + [("overall", report["overall"])]
+    lines = [f"task {report['task']}, scenario {report['scenario']}, checkpoint step {report['step']}, "
+             f"{report['overall']['episodes']} episodes"]
+    lines.append(f"{'':>8} " + " ".join(f"{k[:14]:>14}" for k in keys))
+    for name, p in rows:
+        lines.append(f"{name:>8} " + " ".join(f"{'-' if p[k] is None else format(p[k], '.4g'):>14}" for k in keys))
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    from mjx_debris import evaluate
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("checkpoint", type=pathlib.Path, help="a run directory written by train.py (or its checkpoints/)")
+    p.add_argument("--step", type=int, help="checkpoint step (default: latest)")
+    p.add_argument("--episodes", type=int, default=64, help="episodes per seed")
+    p.add_argument("--task", type=int, choices=(1, 2))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default="train", choices=evaluate.SCENARIOS)
+    p.add_argument("--report", type=pathlib.Path, help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json)")
+    p.add_argument("--video", type=pathlib.Path, help="render the first episode of seed 0 to this MP4")
+    a = p.parse_args(argv)
+    if a.episodes < 1:
+        print("error: --episodes must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step)
+    except evaluate.EvalError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(table(report))
+    run_dir = a.checkpoint.parent if a.checkpoint.name == "checkpoints" else a.checkpoint
+    out = a.report or run_dir / f"eval_{a.scenario}.json"
+    out.write_text(json.dumps(report, indent=2))
+    print(f"report: {out}")
+    if a.video:
+        from mjx_debris import video
+        try:
+            path = evaluate.render(a.checkpoint, a.video, a.seed, a.scenario, a.step)
+            print(f"video: {path}")
+        except video.NoRenderer as e:
+            print(f"no video: {e}", file=sys.stderr)
+    o = report["overall"]
+    print(json.dumps({"success_rate": o["success_rate"], "collision_rate": o["collision_rate"],
+                      "mean_final_distance": o["mean_final_distance"], "episodes": o["episodes"],
+                      "task": report["task"], "scenario": report["scenario"], "report": str(out)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

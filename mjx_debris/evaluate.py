@@ -1,0 +1,163 @@
+"""Deterministic evaluation of a saved policy: N parallel episodes per seed, first episode of each env only."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_debris import checkpoint, env as env_lib, model, td3, training
+from mjx_debris.config import Config, from_dict
+
+SCENARIOS = ("train", "far_targets", "light_base", "heavy_base", "steep_obstacle")
+
+
+class EvalError(RuntimeError):
+    """A problem with the checkpoint or the request, reported as one line."""
+
+
+def scenario_config(cfg: Config, scenario: str) -> Config:
+    """The training config, changed for a scenario the policy was not trained on."""
+    task_cfg = cfg.env.task
+    if scenario == "train":
+        return cfg
+    if scenario == "far_targets":  # capture points from a different (wider, farther) random range
+        task_cfg = dataclasses.replace(task_cfg, workspace_radius=1.5 * task_cfg.workspace_radius,
+                                       capture_distance=(task_cfg.capture_distance[1], task_cfg.capture_distance[1]
+                                                         + 0.15))
+        return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=task_cfg))
+    if scenario in ("light_base", "heavy_base"):
+        factor = 0.5 if scenario == "light_base" else 2.0
+        return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, base_mass=factor * cfg.model.base_mass))
+    if scenario == "steep_obstacle":  # the box turned further across the straight path
+        lo, hi = task_cfg.face_angle
+        task_cfg = dataclasses.replace(task_cfg, face_angle=(hi, min(hi + 0.3, np.pi)))
+        return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=task_cfg))
+    raise EvalError(f"--scenario {scenario!r}: unknown; choose one of {', '.join(SCENARIOS)}")
+
+
+def load(path: pathlib.Path, step: int | None = None):
+    """(config, task, step, agents) of the checkpoint in run directory `path` (or its checkpoints/ folder)."""
+    if not path.exists():
+        raise EvalError(f"{path}: no such file or directory")
+    run_dir = path.parent if path.name == "checkpoints" else path
+    if not (run_dir / "checkpoints").is_dir():
+        raise EvalError(f"{path}: no checkpoints/ folder here; pass a directory written by train.py --out")
+    mngr = checkpoint.manager(run_dir / "checkpoints")
+    if mngr.latest_step() is None:
+        raise EvalError(f"{run_dir / 'checkpoints'}: holds no checkpoint")
+    try:
+        step, meta = checkpoint.read_meta(mngr, step)
+        cfg = from_dict(Config, meta["config"])
+    except (checkpoint.CheckpointError, KeyError, TypeError) as e:
+        raise EvalError(f"{run_dir}: corrupt checkpoint ({e})") from None
+    task = training.Task(cfg, model.load(cfg.model), meta["task"])
+    key = jax.random.PRNGKey(0)
+    if meta["task"] == 1:
+        like = jax.eval_shape(lambda: training.init_seeds(task, key))
+    else:
+        task1 = training.Task(cfg, task.robot, 1)
+        agents = jax.eval_shape(lambda: training.init_seeds(task1, key).agent)
+        like = jax.eval_shape(lambda: training.init_seeds(task, key, agents))
+    try:
+        carry = checkpoint.restore(mngr, step, like)
+    except checkpoint.CheckpointError as e:
+        raise EvalError(str(e)) from None
+    return cfg, meta["task"], step, carry.agent
+
+
+def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array, steps: int):
+    """`episodes` deterministic episodes (no exploration noise) of one seed's policy; per-env first episode."""
+    use_obstacle = env.task == 2
+
+    def body(carry, _):
+        state, active = carry
+        action = td3.act(agent, state.obs_c, state.obs_o, key, 0.0, use_obstacle)
+        new = jax.vmap(env.step)(state, action)
+        done = new.terminated | new.truncated
+        m = new.metrics
+        record = {"active": active, "done": done & active, "success": new.final["success"],
+                  "collision": new.terminated & ~new.final["success"] & ~m["nan"], "distance": m["distance"],
+                  "self_collision": m["self_collision"], "manipulability": m["manipulability"],
+                  "field_active": m["field_active"], "return_c": new.final["return_c"],
+                  "return_o": new.final["return_o"], "length": new.final["length"], "captured": m["distance"] <= env.cfg.zeta,
+                  "nan": m["nan"]}
+        return (new, active & ~done), record
+
+    state = jax.vmap(env.reset)(jax.random.split(key, episodes))
+    _, rec = jax.lax.scan(body, (state, jnp.ones(episodes, bool)), None, length=steps)
+    return rec
+
+
+def summarize(rec: dict, control_period: float, task: int) -> dict:
+    """Success, collision and tracking statistics of one seed's records (time-major, first episodes only)."""
+    r = {k: np.asarray(v) for k, v in rec.items()}
+    active, done = r["active"], r["done"]
+    end = np.argmax(done, axis=0)  # first done step of each env
+    envs = np.arange(done.shape[1])
+    at_end = lambda k: r[k][end, envs]  # noqa: E731
+    captured = r["captured"] & active
+    first_capture = np.where(captured.any(axis=0), np.argmax(captured, axis=0) + 1, -1)
+    n = done.shape[1]
+    return {
+        "episodes": n,
+        "success_rate": float(at_end("success").mean()),
+        "collision_rate": float(at_end("collision").mean()) if task == 2 else 0.0,
+        "self_collision_rate": float((r["self_collision"] & active).any(axis=0).mean()),
+        "mean_time_to_capture_s": (float(first_capture[first_capture > 0].mean() * control_period)
+                                   if (first_capture > 0).any() else None),
+        "mean_final_distance": float(at_end("distance").mean()),
+        "mean_distance": float((r["distance"] * active).sum() / active.sum()),
+        "min_manipulability": float(np.where(active, r["manipulability"], np.inf).min()),
+        "singularity_field_activations": int((r["field_active"] & active).sum()),
+        "return_c": float(at_end("return_c").mean()),
+        "return_o": float(at_end("return_o").mean()),
+        "nan_resets": int((r["nan"] & active).sum()),
+    }
+
+
+def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, scenario: str,
+             step: int | None = None) -> dict:
+    """The report: per seed and overall statistics of the checkpoint's policies."""
+    cfg, trained_task, step, agents = load(path, step)
+    task = trained_task if task is None else task
+    if task != trained_task:
+        raise EvalError(f"--task {task}: the checkpoint holds a task-{trained_task} policy "
+                        f"(its actor sees {'s_c' if trained_task == 1 else 's_c and s_o'})")
+    ecfg = scenario_config(cfg, scenario)
+    env = env_lib.make_env(model.load(ecfg.model), ecfg.env, ecfg.controller, task)
+    seeds = jax.tree.leaves(agents)[0].shape[0]
+    keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
+    run = jax.jit(jax.vmap(lambda a, k: rollout(a, env, episodes, k, ecfg.env.episode_steps)))
+    recs = jax.device_get(run(agents, keys))
+    per_seed = [summarize(jax.tree.map(lambda x: x[s], recs), ecfg.env.control_period, task) for s in range(seeds)]
+    overall = {k: (float(np.mean([p[k] for p in per_seed if p[k] is not None]))
+                   if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
+    overall["episodes"] = episodes * seeds
+    return {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "per_seed": per_seed,
+            "overall": overall}
+
+
+def render(path: pathlib.Path, out: pathlib.Path, seed: int, scenario: str, step: int | None = None) -> pathlib.Path:
+    """One deterministic episode of seed 0's policy, rendered to `out` (MP4, or a PNG strip without an encoder)."""
+    from mjx_debris import video
+
+    cfg, task, step, agents = load(path, step)
+    ecfg = scenario_config(cfg, scenario)
+    robot = model.load(ecfg.model)
+    env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
+    agent = jax.tree.map(lambda x: x[0], agents)
+    key = jax.random.PRNGKey(seed)
+
+    def body(state, _):
+        action = td3.act(agent, state.obs_c[None], state.obs_o[None], key, 0.0, task == 2)[0]
+        new = env.step(state, action)
+        return new, (new.data.qpos, new.data.mocap_pos, new.data.mocap_quat)
+
+    run = jax.jit(lambda k: jax.lax.scan(body, env.reset(k), None, length=ecfg.env.episode_steps)[1])
+    qpos, mocap_pos, mocap_quat = (np.asarray(x) for x in run(key))
+    images = video.frames(robot.mj, qpos, mocap_pos, mocap_quat)
+    return video.write(out, images, fps=1.0 / ecfg.env.control_period)
