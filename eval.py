@@ -8,6 +8,7 @@ The last stdout line is one JSON object with success_rate, collision_rate, mean_
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 
@@ -44,8 +45,9 @@ def main(argv=None):
     try:
         report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step)
     except evaluate.EvalError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        print(f"error: {e}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(2)  # after a failed restore, orbax's worker threads print tracebacks during a normal shutdown
     print(table(report))
     run_dir = a.checkpoint.parent if a.checkpoint.name == "checkpoints" else a.checkpoint
     out = a.report or run_dir / f"eval_{a.scenario}.json"

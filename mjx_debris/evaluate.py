@@ -47,6 +47,13 @@ def load(path: pathlib.Path, step: int | None = None):
     if not (run_dir / "checkpoints").is_dir():
         raise EvalError(f"{path}: no checkpoints/ folder here; pass a directory written by train.py --out")
     mngr = checkpoint.manager(run_dir / "checkpoints")
+    try:
+        return _restore_agents(mngr, run_dir, step)
+    finally:
+        mngr.close()  # orbax's background threads must stop before the interpreter exits
+
+
+def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
     if mngr.latest_step() is None:
         raise EvalError(f"{run_dir / 'checkpoints'}: holds no checkpoint")
     try:

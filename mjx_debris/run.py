@@ -151,8 +151,8 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
         history, start = meta["history"], (meta["task"], step)
     else:
         (out / "config.json").write_text(json.dumps(meta_cfg, indent=2))
-    logger = Logger(out, history)
     interrupt = Interrupt()
+    logger = Logger(out, history)
     key = jax.random.PRNGKey(cfg.train.seed)
     global_epoch, agents = 0, None
     try:
@@ -211,6 +211,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             agents = carry.agent
     finally:
         interrupt.restore()
+        mngr.close()
     made = figures(out, cfg, history)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},

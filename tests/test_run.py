@@ -1,0 +1,132 @@
+"""train.py and eval.py end to end on a tiny run: outputs, checkpoints, SIGKILL + --resume reproducing an
+uninterrupted run step for step, Ctrl-C, and eval.py's report and errors. Runs share JAX's compilation cache."""
+
+import json
+import os
+import pathlib
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+TINY = ["--preset", "smoke", "--model.integrator", "euler", "--train.seeds", "1", "--train.num-envs", "4", "--env.episode-steps", "5",
+        "--replay.capacity-per-env", "20", "--train.task1-episodes", "4", "--train.task2-episodes", "2",
+        "--train.checkpoint-every", "1", "--train.steps-per-epoch", "5", "--train.updates-per-epoch", "2",
+        "--train.batch-size", "16", "--train.warmup-epochs", "1"]
+EPOCHS = 4 + 2  # ceil(4 episodes * 5 steps / 5 steps per epoch) + ceil(2 * 5 / 5)
+
+
+@pytest.fixture(scope="module")
+def cache_env(tmp_path_factory):
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path_factory.mktemp("jax_cache")),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0", JAX_PLATFORMS="cpu")
+    return env
+
+
+def run(script, *args, env, **kw):
+    return subprocess.run([sys.executable, str(ROOT / script), *args], cwd=ROOT, capture_output=True, text=True,
+                          env=env, timeout=900, **kw)
+
+
+def metric_lines(out):
+    lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in h.items() if k != "seconds"} for h in lines]
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory, cache_env):
+    out = tmp_path_factory.mktemp("runs") / "a"
+    r = run("train.py", *TINY, "--out", str(out), env=cache_env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, r
+
+
+def test_run_writes_every_output(finished_run):
+    out, r = finished_run
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["checkpoint"] == EPOCHS
+    for name in ("config.json", "metrics.csv", "summary.json", "task1_capture_reward.png",
+                 "task2_capture_reward.png", "task2_success.png"):
+        assert (out / name).is_file(), name
+    assert len(metric_lines(out)) == EPOCHS
+    assert any((out / "tensorboard").iterdir())
+    assert "task 2 epoch" in r.stdout and "steps/s" in r.stdout
+
+
+def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
+    reference, _ = finished_run
+    out = tmp_path / "b"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--out", str(out)], cwd=ROOT,
+                            env=cache_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        if (out / "metrics.jsonl").exists() and len((out / "metrics.jsonl").read_text().splitlines()) >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "resumed task" in r.stdout
+    assert metric_lines(out) == metric_lines(reference)
+
+
+def test_ctrl_c_writes_a_checkpoint_and_prints_the_resume_command(tmp_path, cache_env):
+    out = tmp_path / "c"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--out", str(out)], cwd=ROOT,
+                            env=cache_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 600
+    while time.time() < deadline and not ((out / "metrics.jsonl").exists() and (out / "metrics.jsonl").read_text()):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr[-3000:]
+    assert "--resume" in stdout and "checkpoint" in stdout
+    assert '"interrupted": true' in stdout
+    steps = [int(p.name) for p in (out / "checkpoints").iterdir() if p.name.isdigit()]
+    assert steps and max(steps) < EPOCHS
+
+
+def test_eval_reports_json(finished_run, cache_env):
+    out, _ = finished_run
+    r = run("eval.py", str(out), "--episodes", "4", env=cache_env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    last = json.loads(r.stdout.strip().splitlines()[-1])
+    assert last["episodes"] == 4 and last["task"] == 2
+    assert 0 <= last["success_rate"] <= 1 and 0 <= last["collision_rate"] <= 1 and last["mean_final_distance"] > 0
+    report = json.loads((out / "eval_train.json").read_text())
+    assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"]
+
+
+def snapshot(folder):
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_eval_errors_are_one_line_and_touch_nothing(finished_run, tmp_path, cache_env):
+    out, _ = finished_run
+    empty = tmp_path / "empty"
+    (empty / "checkpoints").mkdir(parents=True)
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(out, corrupt)
+    for meta in (corrupt / "checkpoints").glob("*/meta/metadata"):
+        meta.write_text("{not json")
+    mismatch = tmp_path / "mismatch"
+    shutil.copytree(out, mismatch)
+    for meta in (mismatch / "checkpoints").glob("*/meta/metadata"):
+        m = json.loads(meta.read_text())
+        m["config"]["td3"]["actor_hidden"] = [32, 32]
+        meta.write_text(json.dumps(m))
+    cases = [(tmp_path / "missing", "no such file"), (tmp_path, "no checkpoints/ folder"),
+             (empty, "holds no checkpoint"), (corrupt, "corrupt checkpoint"), (mismatch, "does not match")]
+    for path, message in cases:
+        before = snapshot(path) if path.exists() else None
+        r = run("eval.py", str(path), "--episodes", "2", env=cache_env)
+        assert r.returncode == 2, (path, r.stderr[-2000:])
+        assert message in r.stderr and "Traceback" not in r.stderr, (message, r.stderr[-2000:])
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert (snapshot(path) if path.exists() else None) == before
