@@ -35,8 +35,14 @@ def _nonempty(tree) -> dict:
     return {str(i): leaf for i, leaf in enumerate(jax.tree.leaves(tree)) if leaf.size > 0}
 
 
+def _shapes(tree) -> dict:
+    """Path -> shape of every leaf, stored with each checkpoint so that a layout change is named, not crashed on."""
+    return {jax.tree_util.keystr(path): list(leaf.shape) for path, leaf in jax.tree_util.tree_leaves_with_path(tree)}
+
+
 def save(mngr: ocp.CheckpointManager, step: int, carry, meta: dict) -> None:
     """Write `carry` (any pytree of arrays) and `meta` (JSON) as checkpoint `step` and wait until it is complete."""
+    meta = meta | {"shapes": _shapes(carry)}
     mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(_nonempty(carry)),
                                             meta=ocp.args.JsonSave(meta)))
     mngr.wait_until_finished()
@@ -56,6 +62,13 @@ def read_meta(mngr: ocp.CheckpointManager, step: int | None = None) -> tuple[int
 
 def restore(mngr: ocp.CheckpointManager, step: int, like):
     """Checkpoint `step`'s state, restored into the structure, shapes and dtypes of the pytree `like`."""
+    _, meta = read_meta(mngr, step)
+    stored, wanted = meta.get("shapes", {}), _shapes(like)
+    differ = [f"{p}: stored {stored.get(p)}, expected {s}" for p, s in wanted.items() if stored.get(p) != s]
+    if differ:
+        raise CheckpointError(f"checkpoint {step} in {mngr.directory} does not match this configuration "
+                              f"(observation layout or network sizes differ): {differ[0]}"
+                              + (f" (and {len(differ) - 1} more)" if len(differ) > 1 else ""))
     leaves, treedef = jax.tree.flatten(like)
     try:
         stored = mngr.restore(step, args=ocp.args.Composite(state=ocp.args.StandardRestore(_nonempty(like))))["state"]
