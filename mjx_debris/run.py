@@ -54,7 +54,6 @@ class Logger:
         self.out = out
         with open(out / "metrics.jsonl", "w") as f:
             f.writelines(json.dumps(h) + "\n" for h in history)
-        self.keys = None
         self.rows = [row for h in history for row in self._rows(h)]
         self._write_csv()
         try:
