@@ -6,8 +6,11 @@ One agent step: action a in [-1, 1]^6 -> ee body twist V^B (scaled by max_linear
 reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances inside `step`.
 
 Choices the paper leaves open (GUIDE.md section 4):
-- theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)), in the
-  paper's layout; they wrap at +-pi and are singular at pitch = +-pi/2 (known limitation).
+- theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of the
+  orientation relative to the ee orientation at HOME (`Env.reference`), in the paper's layout. Relative to
+  the world the HOME ee has roll = yaw = pi, right on the +-pi wrap, so world angles would flip sign across
+  the start distribution; relative ones are 0 at HOME. They still wrap at +-pi and are singular at
+  pitch = +-pi/2 away from HOME (known limitation).
 - v_ee, omega_ee are world-frame, from MuJoCo's site Jacobian times qvel (base motion included).
 - lambda in r_c3 (36) is the smallest manipulability over the control period's substeps.
 - Link points L_ij (33) use P_1..P_7 of the joint frames and the ee site as P_8 (n = 7 links).
@@ -40,6 +43,7 @@ from mjx_debris.model import Robot
 HOME = (0.0, 0.7, 0.0, -1.4, 0.0, 0.9, 0.0)  # dexterous arm configuration the episodes start around
 N_LINKS = 7
 OBS_C_SIZE = 38  # eq. (30): 7 + 7 + 8 * 3
+PRECISIONS = ("highest", "high", "default")  # jax.default_matmul_precision levels for EnvConfig.physics_precision
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +52,7 @@ class EnvConfig:
     episode_steps: int = 100  # agent steps per episode (10 s)
     max_linear_twist: float = 0.2  # m/s at |a| = 1
     max_angular_twist: float = 0.5  # rad/s at |a| = 1
-    k_c1: float = 1.0  # eq. (34)
+    k_c1: float = 10.0  # eq. (34); at 1 the dense term (~0.02 per step of progress) drowned in critic noise
     k_c2: float = 10.0  # eq. (35)
     k_c3: float = 5.0  # eq. (36)
     k_c4: float = 0.02  # eq. (36) manipulability threshold
@@ -62,6 +66,9 @@ class EnvConfig:
     start_perturbation: float = 0.2  # start angles uniform in HOME +- this (rad)
     self_collision_distance: float = 0.05  # m, between points of non-adjacent links
     terminate_on_self_collision: bool = False
+    # matmul precision of physics, controller and observations (jax.default_matmul_precision); the networks keep
+    # the device default (TF32 on recent GPUs). No effect on CPU.
+    physics_precision: str = "highest"
     task: tasks.TaskConfig = tasks.TaskConfig()
 
     def problems(self) -> list[str]:
@@ -77,6 +84,8 @@ class EnvConfig:
             out.append(f"env.episode_steps={self.episode_steps}: must be >= 1")
         if not self.n_l >= 2:
             out.append(f"env.n_l={self.n_l}: must be >= 2")
+        if self.physics_precision not in PRECISIONS:
+            out.append(f"env.physics_precision={self.physics_precision!r}: must be one of {', '.join(PRECISIONS)}")
         return out + self.task.problems()
 
 
@@ -103,6 +112,11 @@ class State:
     key: jax.Array
     metrics: dict  # distance, manipulability, field_active, obstacle_distance, self_distance, self_collision,
     #                nan, nan_resets
+
+
+def obs_o_size(cfg: EnvConfig) -> int:
+    """Length of s_o, eq. (31): P_o, 7 n_L link points, n_o surface points."""
+    return 3 + N_LINKS * cfg.n_l * 3 + cfg.task.n_o * 3
 
 
 def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
@@ -159,9 +173,9 @@ def episode_end(cfg: EnvConfig, task: int, finite, dist, obstacle_dist, self_dis
     return terminated, captured, self_collision
 
 
-def euler(rot: jnp.ndarray) -> jnp.ndarray:
-    """theta_ee / theta_tar of eq. (30): roll-pitch-yaw angles of a rotation matrix (wrap at +-pi)."""
-    rpy = jaxlie.SO3.from_matrix(rot).as_rpy_radians()
+def euler(rot: jaxlie.SO3) -> jnp.ndarray:
+    """theta_ee / theta_tar of eq. (30): roll-pitch-yaw angles of a rotation (wrap at +-pi)."""
+    rpy = rot.as_rpy_radians()
     return jnp.stack([rpy.roll, rpy.pitch, rpy.yaw])
 
 
@@ -181,6 +195,7 @@ class Env:
         self.data0 = mjx.make_data(robot.mjx)
         home_frames = K.forward_kinematics(robot, self.data0.qpos.at[robot.idx.arm_qpos].set(self.home))
         self.center = home_frames[-1, :3, 3]  # task 1 workspace centre: the ee at HOME
+        self.reference = jaxlie.SO3.from_matrix(home_frames[-1, :3, :3])  # theta_ee = theta_tar = 0 here
         self.offsets = jnp.asarray(tasks.surface_offsets(cfg.task.box_half_size, cfg.task.n_o))
         base_geom = mujoco.mj_name2id(robot.mj, mujoco.mjtObj.mjOBJ_GEOM, "base_box")
         self.base_half = float(robot.mj.geom_size[base_geom].max())
@@ -189,8 +204,7 @@ class Env:
 
     @property
     def obs_o_size(self) -> int:
-        """Length of s_o, eq. (31): P_o, 7 n_L link points, n_o surface points."""
-        return 3 + N_LINKS * self.cfg.n_l * 3 + self.cfg.task.n_o * 3
+        return obs_o_size(self.cfg)
 
     def _write_mocap(self, d: mjx.Data, t: tasks.TaskState) -> mjx.Data:
         i_c, i_d = self.robot.idx.capture_mocap, self.robot.idx.debris_mocap
@@ -204,8 +218,9 @@ class Env:
         twist = K.site_jacobian(self.robot, d) @ d.qvel
         p_ee = frames[-1, :3, 3]
         obs_c = jnp.concatenate([d.qpos[idx.arm_qpos], d.qvel[idx.arm_qvel], p_ee, twist[:3],
-                                 euler(frames[-1, :3, :3]), twist[3:], t.capture_pos, t.capture_vel,
-                                 euler(jaxlie.SO3(t.capture_quat).as_matrix()), jnp.zeros(3)])
+                                 euler(self.reference.inverse() @ jaxlie.SO3.from_matrix(frames[-1, :3, :3])),
+                                 twist[3:], t.capture_pos, t.capture_vel,
+                                 euler(self.reference.inverse() @ jaxlie.SO3(t.capture_quat)), jnp.zeros(3)])
         link_pts = link_points(frames[:, :3, 3], self.cfg.n_l)
         surf_pts = tasks.surface_points(t.debris_pos, t.debris_quat, self.offsets)
         obs_o = jnp.concatenate([t.debris_pos, link_pts.reshape(-1), surf_pts.reshape(-1)])
@@ -229,6 +244,15 @@ class Env:
 
     def reset(self, key: jax.Array) -> State:
         """Start an episode (Section V: arm near the dexterous HOME, capture point within the workspace)."""
+        with jax.default_matmul_precision(self.cfg.physics_precision):
+            return self._reset(key)
+
+    def step(self, state: State, action: jnp.ndarray) -> State:
+        """One agent step: eq. (29) target, controller substeps, eqs. (30)-(38), termination, auto-reset."""
+        with jax.default_matmul_precision(self.cfg.physics_precision):
+            return self._step(state, action)
+
+    def _reset(self, key: jax.Array) -> State:
         key, k_start = jax.random.split(key)
         d, ctrl, t, obs_c, obs_o = self._start(k_start)
         zero, false, count = jnp.zeros(()), jnp.array(False), jnp.zeros((), jnp.int32)
@@ -244,8 +268,7 @@ class Env:
                               "self_distance": zero, "self_collision": false, "nan": false,
                               "nan_resets": count})
 
-    def step(self, state: State, action: jnp.ndarray) -> State:
-        """One agent step: eq. (29) target, controller substeps, eqs. (30)-(38), termination, auto-reset."""
+    def _step(self, state: State, action: jnp.ndarray) -> State:
         cfg, robot = self.cfg, self.robot
         key, k_walk, k_reset = jax.random.split(state.key, 3)
         twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale

@@ -8,6 +8,7 @@ import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 import jax
 import jax.numpy as jnp
 import jaxlie
+import mujoco
 import numpy as np
 import pytest
 
@@ -56,6 +57,16 @@ def test_observation_sizes_and_layout(env1, started):
     np.testing.assert_array_less(np.abs(np.asarray(s.obs_c[:, :7]) - np.asarray(E.HOME)), 0.2 + 1e-6)
     np.testing.assert_allclose(s.obs_c[:, 7:14], 0.0, atol=1e-6)
     np.testing.assert_allclose(s.obs_c[:, 26:29], s.task.capture_pos)
+    # theta_ee is relative to the HOME ee orientation: reference * rpy(theta_ee) is MuJoCo's site frame, and
+    # every start (HOME +- 0.2 rad) stays far from the +-pi wrap that world angles sit on at HOME
+    m = env.robot.mj
+    d = mujoco.MjData(m)
+    for i in range(BATCH):
+        d.qpos[:] = np.asarray(s.data.qpos[i])
+        mujoco.mj_kinematics(m, d)
+        rot = env.reference @ jaxlie.SO3.from_rpy_radians(*np.asarray(s.obs_c[i, 20:23]))
+        np.testing.assert_allclose(rot.as_matrix(), d.site_xmat[env.robot.idx.ee_site].reshape(3, 3), atol=1e-5)
+    assert np.abs(np.asarray(s.obs_c[:, 20:23])).max() < 1.5
     # s_o (31): P_o, then link points whose first is P_1 (joint 1, 0.1575 m above the 1 m base's top face)
     np.testing.assert_allclose(s.obs_o[:, :3], s.task.debris_pos)
     np.testing.assert_allclose(s.obs_o[:, 3:6], np.tile([0.0, 0.0, 0.6575], (BATCH, 1)), atol=1e-5)
@@ -220,7 +231,7 @@ def test_straight_line_policy_reaches_the_moving_capture_point(env1, started):
         err = obs_c[26:29] - obs_c[14:17]
         dist = jnp.linalg.norm(err)
         v_world = err / dist * jnp.minimum(cfg.max_linear_twist, 2.0 * dist) + obs_c[29:32]
-        rot = jaxlie.SO3.from_rpy_radians(obs_c[20], obs_c[21], obs_c[22])
+        rot = env.reference @ jaxlie.SO3.from_rpy_radians(obs_c[20], obs_c[21], obs_c[22])
         return jnp.concatenate([(rot.inverse() @ v_world) / cfg.max_linear_twist, jnp.zeros(3)])
 
     s, dist, bonus = started, [], []
@@ -280,3 +291,12 @@ def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, start
     links = np.asarray(out.obs_o[:, 3:3 + 63]).reshape(BATCH, 21, 3)
     start_gap = np.linalg.norm(links[:, :, None] - np.asarray(surf)[:, None], axis=-1).min(axis=(1, 2))
     assert np.all(start_gap > cfg.k_o5)
+
+
+def test_physics_precision_reaches_every_matmul(env1, started):
+    """EnvConfig.physics_precision ('highest' by default) is on every dot of the lowered step, so a GPU's TF32
+    default cannot reach the physics and controller algebra (on CPU it changes nothing)."""
+    env, _, _ = env1
+    text = jax.jit(jax.vmap(env.step)).lower(started, jnp.zeros((BATCH, 6))).as_text()
+    dots = [line for line in text.splitlines() if "dot_general" in line]
+    assert dots and all("HIGHEST" in line for line in dots), [d for d in dots if "HIGHEST" not in d][:3]
