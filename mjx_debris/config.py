@@ -13,16 +13,21 @@ from mjx_debris.td3 import TD3Config
 
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
-    """The training loop (Brax rhythm: one jit-compiled epoch = collect K steps, then G updates)."""
+    """The training loop (Brax rhythm: one jit-compiled epoch = collect K steps, then G updates).
 
-    num_envs: int = 1024  # parallel manipulators per seed
+    Episode budgets count all episodes of a seed, over its num_envs envs, as the paper's single-env counts do.
+    TD3 learns per gradient update, not per env step: the defaults make one update per 4 collected
+    transitions (G = num_envs * K / 4), as `tests/test_learning.py` does on the CPU.
+    """
+
+    num_envs: int = 32  # parallel manipulators per seed
     seeds: int = 4  # independent runs, vmapped in one process (the paper ran 4)
     batch_size: int = 256  # minibatch N
     steps_per_epoch: int = 10  # K agent steps from every env per epoch
-    updates_per_epoch: int = 10  # G gradient updates per epoch
-    task1_episodes: int = 1500  # per env; the paper converged after ~1200
-    task2_episodes: int = 400  # per env; the paper converged after ~200-300
-    warmup_epochs: int = 5  # uniform random actions before the actor acts
+    updates_per_epoch: int = 80  # G gradient updates per epoch (a multiple of td3.policy_delay)
+    task1_episodes: int = 1500  # per seed, all envs together; the paper converged after ~1200
+    task2_episodes: int = 400  # per seed, all envs together; the paper converged after ~200-300
+    warmup_epochs: int = 10  # uniform random actions before the actor acts
     checkpoint_every: int = 50  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
     seed: int = 0
@@ -58,6 +63,9 @@ class Config:
             if self.train.batch_size > rows:
                 out.append(f"train.batch_size={self.train.batch_size}: larger than the replay buffer "
                            f"(replay.capacity_per_env * train.num_envs = {rows})")
+            if self.train.updates_per_epoch % self.td3.policy_delay:
+                out.append(f"train.updates_per_epoch={self.train.updates_per_epoch}: must be a multiple of "
+                           f"td3.policy_delay={self.td3.policy_delay} (each epoch ends on an actor update)")
             if self.replay.capacity_per_env < self.replay.episodes_per_interval * self.env.episode_steps:
                 out.append(f"replay.capacity_per_env={self.replay.capacity_per_env}: must hold the last "
                            f"E_p episodes of an env (replay.episodes_per_interval * env.episode_steps = "
@@ -65,12 +73,13 @@ class Config:
         return out
 
 
-SMOKE = Config(
+SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x cheaper than RK4, see README "Model")
+    model=ModelConfig(integrator="euler"),
     env=EnvConfig(episode_steps=20),
     td3=TD3Config(actor_hidden=(64, 64), capture_hidden=(64, 64), obstacle_hidden=(64, 64)),
     replay=ReplayConfig(capacity_per_env=200, priority_capacity=4096, episodes_per_interval=4),
     train=LoopConfig(num_envs=16, seeds=2, batch_size=128, steps_per_epoch=10, updates_per_epoch=10,
-                     task1_episodes=30, task2_episodes=8, warmup_epochs=2, checkpoint_every=20),
+                     task1_episodes=480, task2_episodes=128, warmup_epochs=2, checkpoint_every=20),
 )
 PRESETS = {"paper": Config(), "smoke": SMOKE}
 

@@ -27,12 +27,13 @@ from flax import struct
 
 @dataclasses.dataclass(frozen=True)
 class ReplayConfig:
-    """Sizes of B and B_p and the PER schedule of eq. (42). The paper gives no buffer sizes: at 4096 envs the
-    default B holds 4096 * 1024 = 4.2M transitions (~1.5 GB with the task-2 observation)."""
+    """Sizes of B and B_p and the PER schedule of eq. (42). The paper gives no buffer sizes: at the default 32
+    envs per seed B holds 32 * 4096 = 131k transitions (about a task's worth), ~0.2 GB per seed with the task-2
+    observation."""
 
-    capacity_per_env: int = 1024  # rows of B (one transition per env per row)
+    capacity_per_env: int = 4096  # rows of B (one transition per env per row)
     priority_capacity: int = 262_144  # transitions in B_p
-    episodes_per_interval: int = 10  # E_p: completed episodes per env between two rankings
+    episodes_per_interval: int = 4  # E_p: completed episodes per env between two rankings
     lambda_max: float = 0.5  # largest share of a minibatch drawn from B_p, eq. (42)
 
     def problems(self) -> list[str]:

@@ -264,18 +264,22 @@ def update(
     *,
     train_capture: bool,
     use_obstacle: bool,
+    update_actor: bool | None = None,
 ) -> tuple[TD3State, dict[str, jnp.ndarray]]:
     """One TD3 gradient step: critics by eqs. (23)-(24) / (39)-(40); every policy_delay-th call the actor by
     eq. (41) (eqs. (25)-(26) without the obstacle pair) and soft targets by eqs. (27)-(28).
 
     Static flags: train_capture steps the capture pair (task 1); use_obstacle feeds s_o to the actor and
     trains the obstacle pair on r_o (task 2). An untrained pair is bit-identical afterwards, targets included.
-    The actor and targets update on calls number policy_delay, 2 * policy_delay, ... (1-based). If any loss,
-    objective or gradient is non-finite, the whole step is discarded: only step and skipped_updates advance.
+    The actor and targets update on calls number policy_delay, 2 * policy_delay, ... (1-based), decided by
+    `lax.cond` on the step counter; a caller that knows the phase passes update_actor=True/False instead
+    (static: under vmap a cond would run both branches). If any loss, objective or gradient is non-finite,
+    the whole step is discarded: only step and skipped_updates advance.
 
     Metrics (float32 scalars): capture_critic_loss and capture_q (for a frozen pair: its TD loss and mean Q
     under the current policy's targets), obstacle_critic_loss and obstacle_q (when use_obstacle),
-    actor_objective (J of eq. (41) / (26) before this step's actor update), actor_updated, skipped.
+    actor_objective (J of eq. (41) / (26) before this step's actor update; absent when update_actor=False),
+    actor_updated, skipped.
     """
     critic_opt = _optimizer(config.critic_lr, config.max_grad_norm)
     actor_opt = _optimizer(config.actor_lr, config.max_grad_norm)
@@ -314,8 +318,16 @@ def update(
         j = objective(state.actor_params)
         return state.actor_params, state.actor_opt_state, j, jnp.isfinite(j)
 
-    do_actor = (state.step + 1) % config.policy_delay == 0
-    actor_params, actor_opt_state, j, a_finite = jax.lax.cond(do_actor, actor_step, actor_hold, None)
+    if update_actor is None:
+        do_actor = (state.step + 1) % config.policy_delay == 0
+        actor_params, actor_opt_state, j, a_finite = jax.lax.cond(do_actor, actor_step, actor_hold, None)
+        metrics["actor_objective"] = j
+    elif update_actor:
+        do_actor = jnp.array(True)
+        actor_params, actor_opt_state, metrics["actor_objective"], a_finite = actor_step(None)
+    else:
+        do_actor, actor_params, actor_opt_state, a_finite = (jnp.array(False), state.actor_params,
+                                                             state.actor_opt_state, jnp.array(True))
     finite = finite & a_finite
 
     if train_capture:
@@ -335,7 +347,6 @@ def update(
         step=state.step + 1, skipped_updates=state.skipped_updates + skipped.astype(jnp.int32)
     )
     metrics.update(
-        actor_objective=j,
         actor_updated=(do_actor & finite).astype(jnp.float32),
         skipped=skipped.astype(jnp.float32),
     )

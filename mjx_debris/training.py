@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_debris import env as env_lib
-from mjx_debris import replay, td3
+from mjx_debris import replay, sharding, td3
 from mjx_debris.config import Config
 from mjx_debris.model import Robot
 
@@ -36,15 +36,18 @@ class Carry:
 
 
 class Task:
-    """The jit-compiled pieces of one curriculum task, for a fixed config."""
+    """The jit-compiled pieces of one curriculum task, for a fixed config; the envs are split over the devices of
+    `mesh` (default: all devices, `sharding.make_mesh()`)."""
 
-    def __init__(self, cfg: Config, robot: Robot, task: int):
+    def __init__(self, cfg: Config, robot: Robot, task: int, mesh: jax.sharding.Mesh | None = None):
         self.cfg, self.robot, self.task = cfg, robot, task
+        self.mesh = sharding.make_mesh() if mesh is None else mesh
         self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
         self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
-        self.epochs = math.ceil((cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes)
-                                * cfg.env.episode_steps / cfg.train.steps_per_epoch)
-        self.epoch_fn = jax.jit(jax.vmap(self._epoch), donate_argnums=0)
+        episodes = cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes  # per seed, all its envs
+        self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))
+        self.update_blocks = cfg.train.updates_per_epoch // cfg.td3.policy_delay  # learn_step calls per epoch
+        self.epoch_fn = jax.jit(sharding.epoch(jax.vmap(self._epoch), self.mesh), donate_argnums=0)
 
     def _stored_obs_o(self, obs_o: jnp.ndarray) -> jnp.ndarray:
         return obs_o if self.task == 2 else jnp.zeros(obs_o.shape[:-1] + (0,), obs_o.dtype)
@@ -67,7 +70,7 @@ class Task:
         return Carry(agent=agent, env=env_state, buffer=buffer, priority=priority, per=per,
                      episode_id=jnp.zeros(num_envs, jnp.int32), epoch=jnp.zeros((), jnp.int32), key=key)
 
-    def _collect(self, c: Carry, _):
+    def collect_step(self, c: Carry, _):
         """Algorithm 1 line 3: act with exploration noise, step every env, store, book-keep episodes."""
         cfg, num_envs = self.cfg, self.cfg.train.num_envs
         key, k_act, k_rand = jax.random.split(c.key, 3)
@@ -97,22 +100,30 @@ class Task:
         c = c.replace(env=s, buffer=buffer, per=per, episode_id=c.episode_id + done.astype(jnp.int32), key=key)
         return c, stats
 
-    def _learn(self, c: Carry, _):
-        """Algorithm 1 lines 4-5: a minibatch (mixed B/B_p by eq. 42 in task 2) and one TD3 update."""
-        key, k_sample, k_update = jax.random.split(c.key, 3)
-        n = self.cfg.train.batch_size
-        if self.task == 1:
-            batch = replay.sample_uniform(c.buffer, k_sample, n)
-        else:
-            batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
-        agent, metrics = td3.update(c.agent, batch, k_update, self.cfg.td3, train_capture=self.task == 1,
-                                    use_obstacle=self.task == 2)
+    def learn_step(self, c: Carry, _):
+        """Algorithm 1 lines 4-5 for one block of policy_delay updates, each on its own minibatch (mixed B/B_p by
+        eq. 42 in task 2): critic-only updates, then one that also steps the actor and the targets. The phase
+        is static, so no branch of both kinds runs under the seed vmap."""
+        delay, n = self.cfg.td3.policy_delay, self.cfg.train.batch_size
+        key, agent, block = c.key, c.agent, []
+        for i in range(delay):
+            key, k_sample, k_update = jax.random.split(key, 3)
+            if self.task == 1:
+                batch = replay.sample_uniform(c.buffer, k_sample, n)
+            else:
+                batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
+            agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3, train_capture=self.task == 1,
+                                        use_obstacle=self.task == 2, update_actor=i == delay - 1)
+            block.append(metrics)
+        metrics = {k: jnp.mean(jnp.stack([m[k] for m in block])) for k in block[0]}
+        metrics |= {"actor_objective": block[-1]["actor_objective"],
+                    "skipped": jnp.sum(jnp.stack([m["skipped"] for m in block]))}
         return c.replace(agent=agent, key=key), metrics
 
     def _epoch(self, c: Carry):
         """One epoch for one seed; metrics reduced on device."""
-        c, stats = jax.lax.scan(self._collect, c, None, length=self.cfg.train.steps_per_epoch)
-        c, learn = jax.lax.scan(self._learn, c, None, length=self.cfg.train.updates_per_epoch)
+        c, stats = jax.lax.scan(self.collect_step, c, None, length=self.cfg.train.steps_per_epoch)
+        c, learn = jax.lax.scan(self.learn_step, c, None, length=self.update_blocks)
         if self.task == 2:
             per, priority = replay.rank_and_transfer(c.per, c.buffer, c.priority)
             c = c.replace(per=per, priority=priority)
@@ -132,8 +143,7 @@ class Task:
 
 
 def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:
-    """The vmapped carry of all seeds (leading axis = seed)."""
+    """The vmapped carry of all seeds (leading axis = seed), split over `task.mesh` (`sharding.carry_shardings`)."""
     keys = jax.random.split(key, task.cfg.train.seeds)
-    if agents is None:
-        return jax.jit(jax.vmap(task.init))(keys)
-    return jax.jit(jax.vmap(task.init))(keys, agents)
+    init = jax.jit(lambda *args: sharding.constrain(jax.vmap(task.init)(*args), task.mesh))
+    return init(keys) if agents is None else init(keys, agents)

@@ -234,3 +234,17 @@ def test_config_problems_alphas():
     ]
     with pytest.raises(ValueError, match=r"td3.gamma=1.0"):
         td3.init(jax.random.PRNGKey(0), td3.TD3Config(gamma=1.0), OBS_C, 0, ACT, use_obstacle=False)
+
+
+def test_static_actor_phase_matches_the_step_counter(task1_run, task2_run):
+    """update_actor=False, False, True (the training loop's block for policy_delay 3) gives the states of the
+    lax.cond path in both tasks, up to float32 rounding (XLA fuses the soft update differently: 1 ulp seen)."""
+    static = jax.jit(td3.update, static_argnames=STATIC + ("update_actor",))
+    for (states, _), obs_o_dim, flags, seed0 in ((task1_run, 0, TASK1, 100), (task2_run, OBS_O, TASK2, 200)):
+        state = states[0]
+        for i in range(3):
+            state, m = static(state, make_batch(seed0 + i, obs_o_dim), jax.random.PRNGKey(seed0 + i), **flags,
+                              update_actor=i == 2)
+            assert ("actor_objective" in m) == (i == 2)
+        for a, b in zip(leaves(state), leaves(states[3]), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)

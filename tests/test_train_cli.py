@@ -24,6 +24,7 @@ def train(*args, cwd=ROOT):
     (["--replay.episodes-per-interval", "0"], "replay.episodes_per_interval=0"),
     (["--replay.lambda-max", "1.5"], "replay.lambda_max=1.5: must be in [0, 1]"),
     (["--td3.tau", "0"], "td3.tau=0.0: must be in (0, 1]"),
+    (["--train.updates-per-epoch", "7"], "train.updates_per_epoch=7: must be a multiple of td3.policy_delay=2"),
     (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
     (["--env.k-c1", "-1"], "env.k_c1=-1.0: must be >= 0"),
     (["--env.zeta", "0"], "env.zeta=0.0: must be > 0"),

@@ -1,0 +1,57 @@
+"""A real learning signal (issue: smoke training run): a short task-1 run with tiny networks and few envs,
+then the trained policy against the untrained one and against uniformly random actions on the same starts.
+
+Deterministic policy returns are measured by `evaluate.rollout` on 32 fixed starts; the random-action
+baseline is the warm-up epochs' episodes (uniform actions) of the same run.
+"""
+
+import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+from mjx_debris import config, evaluate, model, training
+from mjx_debris.replay import ReplayConfig
+
+CFG = dataclasses.replace(
+    config.SMOKE,
+    model=dataclasses.replace(config.SMOKE.model, integrator="euler"),
+    td3=dataclasses.replace(config.SMOKE.td3, actor_hidden=(64, 64), capture_hidden=(64, 64)),
+    replay=ReplayConfig(capacity_per_env=1000, priority_capacity=4096, episodes_per_interval=4),
+    train=dataclasses.replace(config.SMOKE.train, num_envs=16, seeds=1, batch_size=256, steps_per_epoch=10,
+                              updates_per_epoch=40, warmup_epochs=4))
+EPOCHS = 200
+EPISODES = 32
+# Measured on this config (2-core CPU, jax 0.10.2): return -42.1 untrained -> -1.5 trained, mean distance
+# 0.231 -> 0.112 m. The assertions ask for a quarter of the return gain and 30 % of the distance cut.
+RETURN_MARGIN = 10.0
+DISTANCE_CUT = 0.3
+
+
+@pytest.fixture(scope="module")
+def trained():
+    robot = model.load(CFG.model)
+    task = training.Task(CFG, robot, 1)
+    carry = training.init_seeds(task, jax.random.PRNGKey(0))
+    untrained = jax.tree.map(lambda x: x[0], carry.agent)
+    history = []
+    for _ in range(EPOCHS):
+        carry, metrics = task.epoch_fn(carry)
+        history.append(jax.device_get(metrics))
+    run = jax.jit(lambda agent: evaluate.rollout(agent, task.env, EPISODES, jax.random.PRNGKey(1),
+                                                 CFG.env.episode_steps))
+    ret = lambda agent: evaluate.summarize(jax.device_get(run(agent)), CFG.env.control_period, 1)  # noqa: E731
+    return ret(untrained), ret(jax.tree.map(lambda x: x[0], carry.agent)), history
+
+
+def test_task1_return_improves_over_random(trained):
+    before, after, history = trained
+    warmup = [h for h in history[:CFG.train.warmup_epochs] if h["episodes"][0] > 0]
+    random_return = np.mean([h["return_c"][0] for h in warmup])
+    print(f"random actions {random_return:.2f}, untrained {before['return_c']:.2f}, trained {after['return_c']:.2f}; "
+          f"mean distance {before['mean_distance']:.3f} -> {after['mean_distance']:.3f} m")
+    assert after["return_c"] > max(random_return, before["return_c"]) + RETURN_MARGIN
+    assert after["mean_distance"] < (1.0 - DISTANCE_CUT) * before["mean_distance"]
