@@ -1,0 +1,103 @@
+"""Data-parallel training (issue #9) on 4 fake CPU devices: a task-1 run whose envs are split over 4 devices gives
+the parameters of the same run on 1 device, each device holds a quarter of the envs and of the replay buffer,
+and num_envs that does not split evenly is one line from run.validate.
+
+XLA reads the device count once, when JAX starts, so the computation runs in a subprocess (this file run as a
+script) with XLA_FLAGS=--xla_force_host_platform_device_count=4; both meshes (devices[:1] and all 4) are
+compiled there, so JAX starts once. The subprocess inherits the fast-compile XLA_FLAGS of tests/conftest.py.
+"""
+
+import dataclasses
+import os
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+DEVICES = 4
+
+
+def tiny_config():
+    """SMOKE shrunk to compile fast: euler, 1 seed, 2 envs per device, 5-step episodes, one-layer nets of 16."""
+    from mjx_debris import config
+
+    s = config.SMOKE
+    return dataclasses.replace(
+        s, model=dataclasses.replace(s.model, integrator="euler"), env=dataclasses.replace(s.env, episode_steps=5),
+        td3=dataclasses.replace(s.td3, actor_hidden=(16,), capture_hidden=(16,), obstacle_hidden=(16,)),
+        replay=dataclasses.replace(s.replay, capacity_per_env=20),
+        train=dataclasses.replace(s.train, seeds=1, num_envs=2 * DEVICES, steps_per_epoch=5, updates_per_epoch=2,
+                                  batch_size=16, warmup_epochs=1))
+
+
+def test_four_devices_train_like_one():
+    """`main` in a fresh JAX with 4 CPU devices, importing this checkout's mjx_debris."""
+    env = dict(os.environ, JAX_PLATFORMS="cpu",
+               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+               XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={DEVICES}")
+    r = subprocess.run([sys.executable, __file__], capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert r.stdout.strip().endswith("ok"), r.stdout[-2000:]
+
+
+def shard_shapes(x):
+    """(device id, shape) of each part of the array x, by device."""
+    return sorted((s.device.id, s.data.shape) for s in x.addressable_shards)
+
+
+def check_split(carry, devices: int):
+    """Each device holds num_envs / devices of every env-indexed leaf and a full copy of the rest."""
+    num_envs = carry.episode_id.shape[1]
+    for name, x, axis in (("env.obs_c", carry.env.obs_c, 1), ("buffer.obs_c", carry.buffer.data.obs_c, 2),
+                          ("buffer.episode_id", carry.buffer.episode_id, 2), ("per.completed", carry.per.completed, 1),
+                          ("episode_id", carry.episode_id, 1)):
+        part = x.shape[:axis] + (num_envs // devices,) + x.shape[axis + 1:]
+        assert shard_shapes(x) == [(d, part) for d in range(devices)], (name, shard_shapes(x))
+    for name, x in (("actor kernel", carry.agent.actor_params["params"]["out"]["kernel"]),
+                    ("priority.obs_c", carry.priority.data.obs_c), ("key", carry.key)):
+        assert shard_shapes(x) == [(d, x.shape) for d in range(devices)], (name, shard_shapes(x))
+
+
+def main():
+    """Two epochs of task 1 on a mesh of 1 device and on one of 4, from the same initial carry; compare."""
+    import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+    import jax
+    import numpy as np
+
+    from mjx_debris import model, run, sharding, training
+
+    assert jax.device_count() == DEVICES, jax.devices()
+    cfg = tiny_config()
+    assert not cfg.problems(), cfg.problems()
+    meshes = {n: sharding.make_mesh(jax.devices()[:n]) for n in (1, DEVICES)}
+    assert sharding.problems(6, meshes[DEVICES]) == [
+        "train.num_envs=6: must be a multiple of the number of devices (4), which share the envs equally"]
+    try:
+        run.validate(dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, num_envs=6)))
+        raise AssertionError("run.validate accepted num_envs=6 on 4 devices")
+    except run.RunError as e:
+        assert "train.num_envs=6: must be a multiple of the number of devices (4)" in str(e), e
+
+    robot = model.load(cfg.model)
+    tasks = {n: training.Task(cfg, robot, 1, mesh) for n, mesh in meshes.items()}
+    carry = training.init_seeds(tasks[DEVICES], jax.random.PRNGKey(0))
+    check_split(carry, DEVICES)
+    # Through the host: a copy that shares no buffer with `carry` (each epoch donates its carry).
+    carries = {1: jax.device_put(jax.device_get(carry), sharding.carry_shardings(carry, meshes[1])), DEVICES: carry}
+    metrics = {}
+    for n, task in tasks.items():
+        for _ in range(2):  # a warm-up epoch of random actions, then one that acts with the trained actor
+            carries[n], metrics[n] = task.epoch_fn(carries[n])
+    check_split(carries[DEVICES], DEVICES)
+    close = dict(rtol=1e-4, atol=1e-6)
+    for part in ("agent", "buffer", "env"):
+        jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), **close, err_msg=part),
+                     getattr(carries[1], part), getattr(carries[DEVICES], part))
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), **close), metrics[1],
+                 metrics[DEVICES])
+    assert int(carries[DEVICES].agent.step[0]) == 2 * cfg.train.updates_per_epoch
+    print("ok")
+
+
+if __name__ == "__main__":
+    main()
