@@ -2,8 +2,12 @@
 
     python eval.py runs/default                       # latest checkpoint of a run, its task
     python eval.py runs/default --episodes 256 --scenario heavy_base
-    python eval.py runs/default --video out.mp4
+    python eval.py runs/default --video out.mp4       # also renders seed 0's first episode
+    python eval.py runs/default --video out.mp4 --video-episodes 4
 The last stdout line is one JSON object with success_rate, collision_rate, mean_final_distance, episodes.
+--video uses MuJoCo's renderer with MUJOCO_GL (egl where unset; osmesa also works without a screen) and writes
+an MP4, or a PNG strip of frames (out.png) where imageio has no ffmpeg. Where no renderer can be created it
+stops before evaluating, with a one-line error and exit status 2.
 """
 
 import argparse
@@ -27,6 +31,15 @@ def table(report: dict) -> str:
 
 
 def main(argv=None):
+    from mjx_debris import video
+
+    args = sys.argv[1:] if argv is None else argv
+    if any(x == "--video" or x.startswith("--video=") for x in args):
+        try:
+            video.import_mujoco()  # before anything imports mujoco, so that MUJOCO_GL=egl where unset takes effect
+        except video.NoRenderer as e:
+            print(f"error: --video: {e}", file=sys.stderr)
+            return 2
     from mjx_debris import evaluate
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -37,14 +50,22 @@ def main(argv=None):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--scenario", default="train", choices=evaluate.SCENARIOS)
     p.add_argument("--report", type=pathlib.Path, help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json)")
-    p.add_argument("--video", type=pathlib.Path, help="render the first episode of seed 0 to this MP4")
+    p.add_argument("--video", type=pathlib.Path, help="render evaluated episodes of seed 0 to this MP4")
+    p.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video shows (default 1)")
     a = p.parse_args(argv)
     if a.episodes < 1:
         print("error: --episodes must be >= 1", file=sys.stderr)
         return 2
+    if a.video:
+        try:
+            video.check_renderer()  # fail before the evaluation, not after it
+        except video.NoRenderer as e:
+            print(f"error: --video: {e}", file=sys.stderr)
+            return 2
     try:
-        report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step)
-    except evaluate.EvalError as e:
+        report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step, a.video,
+                                   a.video_episodes)
+    except (evaluate.EvalError, video.NoRenderer) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         sys.stdout.flush()
         os._exit(2)  # after a failed restore, orbax's worker threads print tracebacks during a normal shutdown
@@ -53,13 +74,8 @@ def main(argv=None):
     out = a.report or run_dir / f"eval_{a.scenario}.json"
     out.write_text(json.dumps(report, indent=2))
     print(f"report: {out}")
-    if a.video:
-        from mjx_debris import video
-        try:
-            path = evaluate.render(a.checkpoint, a.video, a.seed, a.scenario, a.step)
-            print(f"video: {path}")
-        except video.NoRenderer as e:
-            print(f"no video: {e}", file=sys.stderr)
+    if "video" in report:
+        print(f"video: {report['video']}")
     o = report["overall"]
     print(json.dumps({"success_rate": o["success_rate"], "collision_rate": o["collision_rate"],
                       "mean_final_distance": o["mean_final_distance"], "episodes": o["episodes"],

@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_debris import checkpoint, env as env_lib, model, td3, training
+from mjx_debris import checkpoint, env as env_lib, model, sharding, td3, training, video as video_lib
 from mjx_debris.config import Config, from_dict
 
 SCENARIOS = ("train", "far_targets", "light_base", "heavy_base", "steep_obstacle")
@@ -33,7 +33,7 @@ def scenario_config(cfg: Config, scenario: str) -> Config:
         factor = 0.5 if scenario == "light_base" else 2.0
         return dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, base_mass=factor * cfg.model.base_mass))
     if scenario == "steep_obstacle":  # the box turned further across the straight path
-        lo, hi = task_cfg.face_angle
+        hi = task_cfg.face_angle[1]
         task_cfg = dataclasses.replace(task_cfg, face_angle=(hi, min(hi + 0.3, np.pi)))
         return dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=task_cfg))
     raise EvalError(f"--scenario {scenario!r}: unknown; choose one of {', '.join(SCENARIOS)}")
@@ -62,13 +62,13 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
     except (checkpoint.CheckpointError, KeyError, TypeError) as e:
         raise EvalError(f"{run_dir}: corrupt checkpoint ({e})") from None
     task = training.Task(cfg, model.load(cfg.model), meta["task"])
-    key = jax.random.PRNGKey(0)
+    key, one_device = jax.random.PRNGKey(0), sharding.make_mesh(jax.devices()[:1])  # any saved device count
     if meta["task"] == 1:
-        like = jax.eval_shape(lambda: training.init_seeds(task, key))
+        like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, key)), one_device)
     else:
         task1 = training.Task(cfg, task.robot, 1)
         agents = jax.eval_shape(lambda: training.init_seeds(task1, key).agent)
-        like = jax.eval_shape(lambda: training.init_seeds(task, key, agents))
+        like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, key, agents)), one_device)
     try:
         carry = checkpoint.restore(mngr, step, like)
     except checkpoint.CheckpointError as e:
@@ -76,8 +76,12 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
     return cfg, meta["task"], step, carry.agent
 
 
-def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array, steps: int):
-    """`episodes` deterministic episodes (no exploration noise) of one seed's policy; per-env first episode."""
+def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array, steps: int,
+            poses: bool = False):
+    """`episodes` deterministic episodes (no exploration noise) of one seed's policy; per-env first episode.
+
+    With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
+    """
     use_obstacle = env.task == 2
 
     def body(carry, _):
@@ -92,11 +96,21 @@ def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array
                   "field_active": m["field_active"], "return_c": new.final["return_c"],
                   "return_o": new.final["return_o"], "length": new.final["length"], "captured": m["distance"] <= env.cfg.zeta,
                   "nan": m["nan"]}
+        if poses:
+            record.update(qpos=state.data.qpos, mocap_pos=state.data.mocap_pos, mocap_quat=state.data.mocap_quat)
         return (new, active & ~done), record
 
     state = jax.vmap(env.reset)(jax.random.split(key, episodes))
     _, rec = jax.lax.scan(body, (state, jnp.ones(episodes, bool)), None, length=steps)
     return rec
+
+
+def episode_poses(rec: dict, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """qpos, mocap_pos, mocap_quat of the steps of the first `episodes` episodes of one seed's time-major records
+    (`rollout(..., poses=True)`), one episode after the other."""
+    steps = [np.flatnonzero(rec["active"][:, e]) for e in range(episodes)]
+    return tuple(np.concatenate([np.asarray(rec[k])[t, e] for e, t in enumerate(steps)])
+                 for k in ("qpos", "mocap_pos", "mocap_quat"))
 
 
 def summarize(rec: dict, control_period: float, task: int) -> dict:
@@ -127,44 +141,31 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
 
 
 def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, scenario: str,
-             step: int | None = None) -> dict:
-    """The report: per seed and overall statistics of the checkpoint's policies."""
+             step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1) -> dict:
+    """The report: per seed and overall statistics of the checkpoint's policies. With `video`, the first
+    `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4, else a PNG strip),
+    and the report's "video" names the file written."""
+    if not 1 <= video_episodes <= episodes:
+        raise EvalError(f"--video-episodes {video_episodes}: must be between 1 and --episodes {episodes}")
     cfg, trained_task, step, agents = load(path, step)
     task = trained_task if task is None else task
     if task != trained_task:
         raise EvalError(f"--task {task}: the checkpoint holds a task-{trained_task} policy "
                         f"(its actor sees {'s_c' if trained_task == 1 else 's_c and s_o'})")
     ecfg = scenario_config(cfg, scenario)
-    env = env_lib.make_env(model.load(ecfg.model), ecfg.env, ecfg.controller, task)
+    robot = model.load(ecfg.model)
+    env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
     seeds = jax.tree.leaves(agents)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
-    run = jax.jit(jax.vmap(lambda a, k: rollout(a, env, episodes, k, ecfg.env.episode_steps)))
+    run = jax.jit(jax.vmap(lambda a, k: rollout(a, env, episodes, k, ecfg.env.episode_steps, poses=video is not None)))
     recs = jax.device_get(run(agents, keys))
     per_seed = [summarize(jax.tree.map(lambda x: x[s], recs), ecfg.env.control_period, task) for s in range(seeds)]
     overall = {k: (float(np.mean([p[k] for p in per_seed if p[k] is not None]))
                    if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
     overall["episodes"] = episodes * seeds
-    return {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "per_seed": per_seed,
-            "overall": overall}
-
-
-def render(path: pathlib.Path, out: pathlib.Path, seed: int, scenario: str, step: int | None = None) -> pathlib.Path:
-    """One deterministic episode of seed 0's policy, rendered to `out` (MP4, or a PNG strip without an encoder)."""
-    from mjx_debris import video
-
-    cfg, task, step, agents = load(path, step)
-    ecfg = scenario_config(cfg, scenario)
-    robot = model.load(ecfg.model)
-    env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
-    agent = jax.tree.map(lambda x: x[0], agents)
-    key = jax.random.PRNGKey(seed)
-
-    def body(state, _):
-        action = td3.act(agent, state.obs_c[None], state.obs_o[None], key, 0.0, task == 2)[0]
-        new = env.step(state, action)
-        return new, (new.data.qpos, new.data.mocap_pos, new.data.mocap_quat)
-
-    run = jax.jit(lambda k: jax.lax.scan(body, env.reset(k), None, length=ecfg.env.episode_steps)[1])
-    qpos, mocap_pos, mocap_quat = (np.asarray(x) for x in run(key))
-    images = video.frames(robot.mj, qpos, mocap_pos, mocap_quat)
-    return video.write(out, images, fps=1.0 / ecfg.env.control_period)
+    report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "per_seed": per_seed,
+              "overall": overall}
+    if video is not None:
+        poses = episode_poses(jax.tree.map(lambda x: x[0], recs), video_episodes)
+        report["video"] = str(video_lib.render(video, robot, *poses, fps=1.0 / ecfg.env.control_period))
+    return report
