@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -40,12 +42,28 @@ def _shapes(tree) -> dict:
     return {jax.tree_util.keystr(path): list(leaf.shape) for path, leaf in jax.tree_util.tree_leaves_with_path(tree)}
 
 
+def _write_reason(e: Exception) -> str:
+    """Why a write failed: the OS's words ("No space left on device") where the error carries an OS error code.
+
+    orbax reports a full disk while writing arrays as tensorstore's ValueError ("... [os_error_code='28']"),
+    elsewhere as OSError."""
+    found = re.search(r"os_error_code='?(\d+)", str(e))
+    code = e.errno if isinstance(e, OSError) else int(found[1]) if found else None
+    return os.strerror(code) if code else _first_line(e)
+
+
 def save(mngr: ocp.CheckpointManager, step: int, carry, meta: dict) -> None:
-    """Write `carry` (any pytree of arrays) and `meta` (JSON) as checkpoint `step` and wait until it is complete."""
+    """Write `carry` (any pytree of arrays) and `meta` (JSON) as checkpoint `step` and wait until it is complete.
+
+    A failed write (e.g. a full disk) raises CheckpointError naming the checkpoint and the reason; the earlier
+    checkpoints stay intact."""
     meta = meta | {"shapes": _shapes(carry)}
-    mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(_nonempty(carry)),
-                                            meta=ocp.args.JsonSave(meta)))
-    mngr.wait_until_finished()
+    try:
+        mngr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(_nonempty(carry)),
+                                                meta=ocp.args.JsonSave(meta)))
+        mngr.wait_until_finished()
+    except Exception as e:  # orbax raises several types for a failed write
+        raise CheckpointError(f"could not write checkpoint {step} in {mngr.directory}: {_write_reason(e)}") from None
 
 
 def read_meta(mngr: ocp.CheckpointManager, step: int | None = None) -> tuple[int, dict]:

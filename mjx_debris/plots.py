@@ -12,27 +12,29 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
-def _series(history: list[dict], task: int, key: str, num_envs: int):
+def _series(history: list[dict], task: int, key: str):
     rows = [h for h in history if h["task"] == task]
     if not rows:
         return None, None
-    episodes = np.cumsum([np.asarray(h["episodes"], float) for h in rows], axis=0) / num_envs  # (epochs, seeds)
+    episodes = np.cumsum([np.asarray(h["episodes"], float) for h in rows], axis=0)  # (epochs, seeds)
     values = np.array([h[key] for h in rows], float)
     has = np.array([h["episodes"] for h in rows]) > 0
     return episodes, np.where(has, values, np.nan)
 
 
-def reward_figure(history: list[dict], task: int, num_envs: int, path: pathlib.Path) -> pathlib.Path | None:
-    """Capture return per episode (mean over the episodes that ended in each epoch) against episodes per env."""
-    x, y = _series(history, task, "return_c", num_envs)
+def reward_figure(history: list[dict], task: int, path: pathlib.Path) -> pathlib.Path | None:
+    """Capture return per episode (mean over the episodes that ended in each epoch) against the seed's episodes
+    so far, all its envs together (the paper's x axis, one env there)."""
+    x, y = _series(history, task, "return_c")
     if x is None:
         return None
     fig, ax = plt.subplots(figsize=(7, 4))
     for s in range(y.shape[1]):
         ok = ~np.isnan(y[:, s])
         ax.plot(x[ok, s], y[ok, s], lw=1, alpha=0.6, label=f"seed {s}")
-    ax.plot(x.mean(axis=1), np.nanmean(y, axis=1), color="black", lw=2, label="mean")
-    ax.set_xlabel("episodes per environment instance")
+    ended = np.isfinite(y).any(axis=1)  # epochs in which some seed finished an episode
+    ax.plot(x.mean(axis=1)[ended], np.nanmean(y[ended], axis=1), color="black", lw=2, label="mean")
+    ax.set_xlabel("episodes (per seed, all its envs)")
     ax.set_ylabel("capture reward per episode")
     ax.set_title(f"Task {task} capture reward")
     ax.legend(fontsize=8)

@@ -16,7 +16,7 @@ import time
 import jax
 import numpy as np
 
-from mjx_debris import checkpoint, model, plots, training
+from mjx_debris import checkpoint, model, plots, sharding, training
 from mjx_debris.config import Config
 
 
@@ -25,7 +25,7 @@ class RunError(RuntimeError):
 
 
 def validate(cfg: Config) -> None:
-    bad = cfg.problems()
+    bad = cfg.problems() + sharding.problems(cfg.train.num_envs, sharding.make_mesh())
     if bad:
         raise RunError("invalid configuration:\n  " + "\n  ".join(bad))
 
@@ -41,6 +41,12 @@ def prepare_output(out: pathlib.Path, resume: bool, force: bool) -> None:
     if has_run:
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+
+
+def seed_mean(values) -> float:
+    """Mean over seeds of one metric, ignoring NaN (a seed that ended no episode); NaN where all are."""
+    v = np.asarray(values, float)
+    return float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
 
 
 def _to_host(metrics: dict) -> dict:
@@ -89,8 +95,8 @@ class Logger:
             w.writerows(new)
         if self.tb is not None:
             for k, v in h.items():
-                if isinstance(v, list):
-                    self.tb.add_scalar(f"task{h['task']}/{k}", float(np.mean(v)), h["env_steps"])
+                if isinstance(v, list) and np.isfinite(seed_mean(v)):  # rates are NaN in epochs ending no episode
+                    self.tb.add_scalar(f"task{h['task']}/{k}", seed_mean(v), h["env_steps"])
             self.tb.flush()
 
 
@@ -113,8 +119,8 @@ class Interrupt:
 
 
 def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib.Path]:
-    made = [plots.reward_figure(history, 1, cfg.train.num_envs, out / "task1_capture_reward.png"),
-            plots.reward_figure(history, 2, cfg.train.num_envs, out / "task2_capture_reward.png"),
+    made = [plots.reward_figure(history, 1, out / "task1_capture_reward.png"),
+            plots.reward_figure(history, 2, out / "task2_capture_reward.png"),
             plots.success_figure(history, cfg.train.num_envs, cfg.replay.episodes_per_interval,
                                  out / "task2_success.png")]
     return [p for p in made if p is not None]
@@ -128,11 +134,25 @@ def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> fl
     return float((rate * ended).sum() / max(ended.sum(), 1))
 
 
+def device_peak_gib() -> float | None:
+    """Peak bytes the first local device's allocator has held, in GiB; None where it does not say (CPU)."""
+    peak = (jax.local_devices()[0].memory_stats() or {}).get("peak_bytes_in_use")
+    return None if peak is None else peak / 2**30
+
+
 def _progress(task: training.Task, h: dict, rate: float) -> str:
+    memory = "" if h["device_peak_gib"] is None else f" | peak {h['device_peak_gib']:.1f} GiB"
     return (f"task {h['task']} epoch {h['epoch']:>5}/{task.epochs} | env steps {h['env_steps']:>11,} | "
-            f"{rate:>9,.0f} steps/s | success {np.nanmean(h['success_rate']):.2f} | "
-            f"collision {np.nanmean(h['collision_rate']):.2f} | return_c {np.nanmean(h['return_c']):8.2f} | "
-            f"return_o {np.nanmean(h['return_o']):7.2f}")
+            f"{rate:>9,.0f} steps/s | success {seed_mean(h['success_rate']):.2f} | "
+            f"collision {seed_mean(h['collision_rate']):.2f} | return_c {seed_mean(h['return_c']):8.2f} | "
+            f"return_o {seed_mean(h['return_o']):7.2f}{memory}")
+
+
+def _stopped(problem: str, out: pathlib.Path, saved: int | None) -> RunError:
+    """A failed write (a full disk, a lost mount) as one line: what failed and which checkpoint is intact."""
+    kept = (f"checkpoint {saved} in {out / 'checkpoints'} is intact; free space, then continue with --resume"
+            if saved is not None else "no checkpoint had been written")
+    return RunError(f"{problem}; stopped: {kept}")
 
 
 def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = False) -> dict:
@@ -153,7 +173,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     interrupt = Interrupt()
     logger = Logger(out, history)
     key = jax.random.PRNGKey(cfg.train.seed)
-    global_epoch, agents = 0, None
+    global_epoch, agents, saved = 0, None, mngr.latest_step()
     try:
         for task_id in (1, 2):
             task = training.Task(cfg, robot, task_id)
@@ -161,12 +181,13 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             k_task = jax.random.fold_in(key, task_id)
             if start is not None and start[0] > task_id:  # this task finished before the checkpoint
                 global_epoch += task.epochs
-                like = jax.eval_shape(lambda: training.init_seeds(task, k_task, None if task_id == 1 else agents))
+                like = sharding.abstract(jax.eval_shape(
+                    lambda: training.init_seeds(task, k_task, None if task_id == 1 else agents)), task.mesh)
                 if start[0] == task_id + 1 and start[1] == global_epoch:
                     agents = checkpoint.restore(mngr, start[1], like).agent
                 continue
             if start is not None and start[0] == task_id:
-                like = jax.eval_shape(lambda: training.init_seeds(task, k_task, agents))
+                like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, k_task, agents)), task.mesh)
                 carry = checkpoint.restore(mngr, start[1], like)
                 print(f"resumed task {task_id} at epoch {int(np.asarray(carry.epoch)[0])} from checkpoint "
                       f"{start[1]}", flush=True)
@@ -178,6 +199,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             env_steps = sum(h["env_steps_delta"] for h in history)
             updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
             skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
+            print(f"task {task_id}: compiling its epoch function (the first epoch takes minutes)...", flush=True)
             for epoch in range(done_epochs, task.epochs):
                 t0 = time.perf_counter()
                 carry, metrics = task.epoch_fn(carry)
@@ -189,16 +211,23 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
                 updates += cfg.train.updates_per_epoch * cfg.train.seeds
                 skipped += float(np.sum(h["skipped_updates"]))
                 h |= {"task": task_id, "epoch": epoch + 1, "env_steps": env_steps, "env_steps_delta": delta,
-                      "seconds": dt}
+                      "seconds": dt, "device_peak_gib": device_peak_gib()}
                 history.append(h)
-                logger.log(h)
+                try:
+                    logger.log(h)
+                except OSError as e:
+                    raise _stopped(f"could not write the metrics in {out}: {e.strerror or e}", out, saved) from None
                 if epoch < 3 or (epoch + 1) % max(1, task.epochs // 50) == 0 or epoch + 1 == task.epochs:
                     print(_progress(task, h, delta / dt), flush=True)
                 last = epoch + 1 == task.epochs
                 failing = skipped > cfg.train.max_skipped_fraction * updates
                 if last or failing or interrupt.requested or (epoch + 1) % cfg.train.checkpoint_every == 0:
-                    checkpoint.save(mngr, global_epoch, carry,
-                                    {"task": task_id, "config": meta_cfg, "history": history})
+                    try:
+                        checkpoint.save(mngr, global_epoch, carry,
+                                        {"task": task_id, "config": meta_cfg, "history": history})
+                    except checkpoint.CheckpointError as e:
+                        raise _stopped(str(e), out, saved) from None
+                    saved = global_epoch
                 if failing:
                     raise RunError(f"{skipped:.0f} of {updates} gradient updates were non-finite (more than "
                                    f"train.max_skipped_fraction={cfg.train.max_skipped_fraction}); stopped with a "

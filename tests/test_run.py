@@ -14,10 +14,10 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = ["--preset", "smoke", "--model.integrator", "euler", "--train.seeds", "1", "--train.num-envs", "4", "--env.episode-steps", "5",
-        "--replay.capacity-per-env", "20", "--train.task1-episodes", "4", "--train.task2-episodes", "2",
+        "--replay.capacity-per-env", "20", "--train.task1-episodes", "16", "--train.task2-episodes", "8",
         "--train.checkpoint-every", "1", "--train.steps-per-epoch", "5", "--train.updates-per-epoch", "2",
         "--train.batch-size", "16", "--train.warmup-epochs", "1"]
-EPOCHS = 4 + 2  # ceil(4 episodes * 5 steps / 5 steps per epoch) + ceil(2 * 5 / 5)
+EPOCHS = 4 + 2  # ceil(16 episodes * 5 steps / (5 steps per epoch * 4 envs)) + ceil(8 * 5 / (5 * 4))
 
 
 @pytest.fixture(scope="module")
