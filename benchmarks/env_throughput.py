@@ -3,7 +3,7 @@
 Usage: python -m benchmarks.env_throughput --batch 256 [--task 1|2] [--steps 10]
 Measures agent steps/s of jit(vmap(env.step)) in a lax.scan (random actions), the physics steps/s that implies
 (agent steps x substeps), and raw mjx.step + jac of the same model and batch (benchmarks/mjx_ceiling.py).
-Prints a table and, last, one JSON line with keys device, batch, agent_steps_per_s, physics_steps_per_s,
+Prints a table row per batch as it is measured and, last, one JSON line with keys device, batch, agent_steps_per_s, physics_steps_per_s,
 raw_mjx_steps_per_s, ratio.
 """
 
@@ -39,21 +39,21 @@ def main():
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
     rollout = env_rollout(env, a.steps)
     raw = raw_rollout(robot, a.steps * env.substeps)
+    print(f"{'batch':>7} {'agent steps/s':>14} {'physics steps/s':>16} {'raw mjx steps/s':>16} {'ratio':>6}"
+          f"   ({device_name()}, task {a.task}, {a.integrator})", flush=True)
     results = []
     for b in a.batch:
         state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), b))
         t_env = time_compiled(rollout, state, jax.random.PRNGKey(1))
+        del state
         t_raw = time_compiled(raw, batch_data(robot, b))
         agent = b * a.steps / t_env
         physics, ceiling = agent * env.substeps, b * a.steps * env.substeps / t_raw
-        results.append({"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,
-                        "agent_steps_per_s": agent, "physics_steps_per_s": physics,
-                        "raw_mjx_steps_per_s": ceiling, "ratio": physics / ceiling})
-    print(f"{'batch':>7} {'agent steps/s':>14} {'physics steps/s':>16} {'raw mjx steps/s':>16} {'ratio':>6}"
-          f"   ({device_name()}, task {a.task}, {a.integrator})")
-    for r in results:
-        print(f"{r['batch']:>7} {r['agent_steps_per_s']:>14,.0f} {r['physics_steps_per_s']:>16,.0f} "
-              f"{r['raw_mjx_steps_per_s']:>16,.0f} {r['ratio']:>6.2f}")
+        r = {"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,
+             "agent_steps_per_s": agent, "physics_steps_per_s": physics, "raw_mjx_steps_per_s": ceiling,
+             "ratio": physics / ceiling}
+        results.append(r)
+        print(f"{b:>7} {agent:>14,.0f} {physics:>16,.0f} {ceiling:>16,.0f} {physics / ceiling:>6.2f}", flush=True)
     for r in results:
         print(json.dumps(r))
 
