@@ -25,8 +25,9 @@ CFG = dataclasses.replace(
                               updates_per_epoch=40, warmup_epochs=4))
 EPOCHS = 200
 EPISODES = 32
-# Measured on this config (2-core CPU, jax 0.10.2): return -42.1 untrained -> -1.5 trained, mean distance
-# 0.231 -> 0.112 m. The assertions ask for a quarter of the return gain and 30 % of the distance cut.
+# Measured on this config (2-core CPU, jax 0.10.2, the suite's XLA flags): random actions -42.6, untrained -42.1,
+# trained -11.4; mean distance 0.231 -> 0.135 m (without those flags: -1.5 and 0.112 m, rounding differs). The
+# assertions ask for a third of the return gain and 30 % of the distance cut (42 % measured).
 RETURN_MARGIN = 10.0
 DISTANCE_CUT = 0.3
 
