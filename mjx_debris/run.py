@@ -95,8 +95,9 @@ class Logger:
             w.writerows(new)
         if self.tb is not None:
             for k, v in h.items():
-                if isinstance(v, list) and np.isfinite(seed_mean(v)):  # rates are NaN in epochs ending no episode
-                    self.tb.add_scalar(f"task{h['task']}/{k}", seed_mean(v), h["env_steps"])
+                value = seed_mean(v) if isinstance(v, list) else float("nan")
+                if np.isfinite(value):  # rates are NaN in epochs that ended no episode
+                    self.tb.add_scalar(f"task{h['task']}/{k}", value, h["env_steps"])
             self.tb.flush()
 
 
