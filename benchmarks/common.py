@@ -1,5 +1,7 @@
-"""Helpers shared by the benchmark scripts: device name and a timing loop that excludes compilation."""
+"""Helpers shared by the benchmark scripts: device name, compiling many functions at once, and a timing loop that
+excludes compilation."""
 
+import concurrent.futures
 import time
 
 import jax
@@ -19,3 +21,12 @@ def time_compiled(fn, *args, repeats: int = 3) -> float:
         jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def compile_all(jobs: dict) -> dict:
+    """{name: (jitted fn, args)} -> {name: compiled fn}: traced one after the other (tracing holds the GIL), then
+    compiled in parallel threads, since each XLA compile of the env takes minutes on one core."""
+    lowered = {name: fn.lower(*args) for name, (fn, args) in jobs.items()}
+    with concurrent.futures.ThreadPoolExecutor(len(lowered)) as pool:
+        futures = {name: pool.submit(low.compile) for name, low in lowered.items()}
+        return {name: f.result() for name, f in futures.items()}

@@ -3,6 +3,7 @@
 Usage: python -m benchmarks.env_throughput --batch 256 [--task 1|2] [--steps 10]
 Measures agent steps/s of jit(vmap(env.step)) in a lax.scan (random actions), the physics steps/s that implies
 (agent steps x substeps), and raw mjx.step + jac of the same model and batch (benchmarks/mjx_ceiling.py).
+All batches compile first, in parallel (`benchmarks.common.compile_all`); then each is timed alone.
 Prints a table row per batch as it is measured and, last, one JSON line with keys device, batch, agent_steps_per_s, physics_steps_per_s,
 raw_mjx_steps_per_s, ratio.
 """
@@ -13,7 +14,7 @@ import json
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
-from benchmarks.common import device_name, time_compiled
+from benchmarks.common import compile_all, device_name, time_compiled
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -41,12 +42,16 @@ def main():
     raw = raw_rollout(robot, a.steps * env.substeps)
     print(f"{'batch':>7} {'agent steps/s':>14} {'physics steps/s':>16} {'raw mjx steps/s':>16} {'ratio':>6}"
           f"   ({device_name()}, task {a.task}, {a.integrator})", flush=True)
+    reset = jax.jit(jax.vmap(env.reset))
+    starts = {b: jax.eval_shape(reset, jax.random.split(jax.random.PRNGKey(0), b)) for b in a.batch}
+    compiled = compile_all({**{("env", b): (rollout, (starts[b], jax.random.PRNGKey(1))) for b in a.batch},
+                            **{("raw", b): (raw, (jax.eval_shape(lambda: batch_data(robot, b)),)) for b in a.batch}})
     results = []
     for b in a.batch:
-        state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), b))
-        t_env = time_compiled(rollout, state, jax.random.PRNGKey(1))
+        state = reset(jax.random.split(jax.random.PRNGKey(0), b))
+        t_env = time_compiled(compiled["env", b], state, jax.random.PRNGKey(1))
         del state
-        t_raw = time_compiled(raw, batch_data(robot, b))
+        t_raw = time_compiled(compiled["raw", b], batch_data(robot, b))
         agent = b * a.steps / t_env
         physics, ceiling = agent * env.substeps, b * a.steps * env.substeps / t_raw
         r = {"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,

@@ -2,7 +2,8 @@
 
 Usage: python -m benchmarks.epoch_profile [--preset paper] [--task 1|2] [--epochs 3] [tyro-free overrides:
        --num-envs N --seeds S --batch-size B --integrator rk4|euler]
-In one run on one device, each piece compiled separately and timed (best of 3 after a warm-up):
+In one run on one device, each piece compiled separately (all at once, in parallel) and timed (best of 3 after a
+warm-up):
 raw mjx.step + jac for the epoch's physics steps (the ceiling), the env alone (K steps, random actions),
 collection (K steps: act + env + buffer insert), learning (G updates incl. sampling), all vmapped over the
 seeds; then `--epochs` epochs of the real donating epoch function, without and with the host fetch of
@@ -17,7 +18,7 @@ import time
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
-from benchmarks.common import device_name, time_compiled
+from benchmarks.common import compile_all, device_name, time_compiled
 from benchmarks.env_throughput import env_rollout
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import config as config_lib
@@ -57,20 +58,25 @@ def main():
         print(f"{name:>28}: {seconds * 1e3:10.1f} ms", flush=True)
 
     physics_steps = k_steps * task.env.substeps
-    record("raw physics (ceiling)", time_compiled(raw_rollout(robot, physics_steps), batch_data(robot, seeds * envs)))
     flat_env = jax.tree.map(lambda x: x.reshape((seeds * envs,) + x.shape[2:]), carry.env)
-    record("env steps", time_compiled(env_rollout(task.env, k_steps), flat_env, jax.random.PRNGKey(2)))
-    del flat_env
     collect = jax.jit(jax.vmap(lambda c: jax.lax.scan(task.collect_step, c, None, length=k_steps)[0]))
-    record("collect (act+env+insert)", time_compiled(collect, carry))
     learn = jax.jit(jax.vmap(lambda c: jax.lax.scan(task.learn_step, c, None, length=task.update_blocks)[0]))
-    record("learn (sample+update)", time_compiled(learn, carry))
-    carry, _ = task.epoch_fn(carry)  # compile the donating epoch that run.train uses
+    fns = compile_all({
+        "raw": (raw_rollout(robot, physics_steps), (jax.eval_shape(lambda: batch_data(robot, seeds * envs)),)),
+        "env": (env_rollout(task.env, k_steps), (flat_env, jax.random.PRNGKey(2))),
+        "collect": (collect, (carry,)), "learn": (learn, (carry,)), "epoch": (task.epoch_fn, (carry,))})
+    print("compiled every piece", flush=True)
+    record("raw physics (ceiling)", time_compiled(fns["raw"], batch_data(robot, seeds * envs)))
+    record("env steps", time_compiled(fns["env"], flat_env, jax.random.PRNGKey(2)))
+    del flat_env
+    record("collect (act+env+insert)", time_compiled(fns["collect"], carry))
+    record("learn (sample+update)", time_compiled(fns["learn"], carry))
+    carry, _ = fns["epoch"](carry)  # the donating epoch that run.train uses
     jax.block_until_ready(carry)
     for name, fetch in (("whole epoch", jax.block_until_ready), ("epoch incl. host fetch", jax.device_get)):
         t0 = time.perf_counter()
         for _ in range(a.epochs):
-            carry, metrics = task.epoch_fn(carry)
+            carry, metrics = fns["epoch"](carry)
             fetch(metrics)
         jax.block_until_ready(carry)
         record(name, (time.perf_counter() - t0) / a.epochs)

@@ -20,15 +20,15 @@ class LoopConfig:
     transitions (G = num_envs * K / 4), as `tests/test_learning.py` does on the CPU.
     """
 
-    num_envs: int = 32  # parallel manipulators per seed
+    num_envs: int = 256  # parallel manipulators per seed
     seeds: int = 4  # independent runs, vmapped in one process (the paper ran 4)
     batch_size: int = 256  # minibatch N
     steps_per_epoch: int = 10  # K agent steps from every env per epoch
-    updates_per_epoch: int = 80  # G gradient updates per epoch (a multiple of td3.policy_delay)
+    updates_per_epoch: int = 640  # G gradient updates per epoch (a multiple of td3.policy_delay)
     task1_episodes: int = 1500  # per seed, all envs together; the paper converged after ~1200
     task2_episodes: int = 400  # per seed, all envs together; the paper converged after ~200-300
-    warmup_epochs: int = 10  # uniform random actions before the actor acts
-    checkpoint_every: int = 50  # epochs (also at the end of each task)
+    warmup_epochs: int = 2  # uniform random actions before the actor acts (5,120 transitions per seed)
+    checkpoint_every: int = 25  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
     seed: int = 0
 

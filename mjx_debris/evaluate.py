@@ -61,14 +61,8 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
         cfg = from_dict(Config, meta["config"])
     except (checkpoint.CheckpointError, KeyError, TypeError) as e:
         raise EvalError(f"{run_dir}: corrupt checkpoint ({e})") from None
-    task = training.Task(cfg, model.load(cfg.model), meta["task"])
-    key, one_device = jax.random.PRNGKey(0), sharding.make_mesh(jax.devices()[:1])  # any saved device count
-    if meta["task"] == 1:
-        like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, key)), one_device)
-    else:
-        task1 = training.Task(cfg, task.robot, 1)
-        agents = jax.eval_shape(lambda: training.init_seeds(task1, key).agent)
-        like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, key, agents)), one_device)
+    one_device = sharding.make_mesh(jax.devices()[:1])  # restores any saved device count
+    like = training.abstract_seeds(training.Task(cfg, model.load(cfg.model), meta["task"], one_device))
     try:
         carry = checkpoint.restore(mngr, step, like)
     except checkpoint.CheckpointError as e:

@@ -35,6 +35,11 @@ class ModelConfig:
     integrator: str = "rk4"  # one of INTEGRATORS; Euler drifts momentum ~50x more (README, "Model")
     contacts: bool = False  # physics contacts between link capsules (the paper uses point distances)
     joint_limits: bool = True  # iiwa14 position limits as MuJoCo limit constraints
+    # Newton solver caps (MuJoCo's defaults are 100 and 50). Under vmap the solver's while_loop runs until the
+    # slowest instance of the batch stops; 4/8 left a limit-pushing rollout within the same 1.1e-4 rad of
+    # float64 C MuJoCo as 100/50 and ran 1.25-1.4x faster on a CPU (benchmarks/RESULTS.md, "Solver iterations").
+    solver_iterations: int = 4
+    solver_ls_iterations: int = 8
     mjcf: str = str(DEFAULT_MJCF)
 
     def problems(self) -> list[str]:
@@ -48,6 +53,10 @@ class ModelConfig:
             out.append(f"model.timestep={self.timestep}: must be > 0")
         if self.integrator not in INTEGRATORS:
             out.append(f"model.integrator={self.integrator!r}: must be one of {sorted(INTEGRATORS)}")
+        for name in ("solver_iterations", "solver_ls_iterations"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                out.append(f"model.{name}={value}: must be an integer >= 1")
         return out
 
 
@@ -118,7 +127,8 @@ def mjcf_text(config: ModelConfig) -> str:
     # joint 1 sits 0.1575 m above the top face of the base (iiwa14 link_0 -> joint 1 offset)
     _set(link1, "body 'link1'", pos=f"0 0 {half + 0.1575!r}")
     _set(root.find("option"), "option element", timestep=repr(config.timestep),
-         integrator=INTEGRATORS[config.integrator])
+         integrator=INTEGRATORS[config.integrator], iterations=str(config.solver_iterations),
+         ls_iterations=str(config.solver_ls_iterations))
     if config.contacts:
         for name in LINK_BODIES:
             _set(root.find(f".//geom[@name='{name}_capsule']"), f"geom '{name}_capsule'", contype="1",

@@ -44,20 +44,26 @@ def reward_figure(history: list[dict], task: int, path: pathlib.Path) -> pathlib
     return path
 
 
-def success_figure(history: list[dict], num_envs: int, episodes_per_interval: int,
-                   path: pathlib.Path) -> pathlib.Path | None:
-    """Task-2 success percentage per interval of E_p episodes per env (Fig. 6)."""
+def success_figure(history: list[dict], episodes_per_interval: int, path: pathlib.Path) -> pathlib.Path | None:
+    """Task-2 success percentage per PER ranking interval (Fig. 6): consecutive epochs grouped until each group
+    has ended at least E_p episodes per seed (a ranking takes the episodes of at least one epoch)."""
     rows = [h for h in history if h["task"] == 2]
     if not rows:
         return None
+    seeds = len(rows[0]["episodes"])
     done = np.array([h["episodes"] for h in rows], float).sum(axis=1)
-    wins = np.array([np.asarray(h["success_rate"]) * np.asarray(h["episodes"]) for h in rows]).sum(axis=1)
-    interval = (np.cumsum(done) / (num_envs * len(rows[0]["episodes"])) // episodes_per_interval).astype(int)
-    bins = np.unique(interval)
-    pct = [100 * wins[interval == b].sum() / max(done[interval == b].sum(), 1) for b in bins]
+    wins = np.array([np.nan_to_num(np.asarray(h["success_rate"], float)) * np.asarray(h["episodes"])
+                     for h in rows]).sum(axis=1)
+    edges, pct, start, pending = [0.0], [], 0, 0.0
+    for i, n in enumerate(done / seeds):
+        pending += n
+        if pending >= episodes_per_interval or i == len(rows) - 1:
+            edges.append(edges[-1] + pending)
+            pct.append(100 * wins[start:i + 1].sum() / max(done[start:i + 1].sum(), 1))
+            start, pending = i + 1, 0.0
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.bar(bins + 1, pct, color="tab:green")
-    ax.set_xlabel(f"interval of E_p = {episodes_per_interval} episodes per environment")
+    ax.bar(edges[:-1], pct, width=np.diff(edges), align="edge", color="tab:green", edgecolor="white")
+    ax.set_xlabel(f"task-2 episodes per seed (bars: ranking intervals of >= E_p = {episodes_per_interval})")
     ax.set_ylabel("successful episodes (%)")
     ax.set_ylim(0, 100)
     ax.set_title("Task 2 success percentage with PER")

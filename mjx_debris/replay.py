@@ -4,8 +4,9 @@ eq. (42), Algorithm 1), as pure functions over pytrees with static shapes.
 Parallel environments step in lockstep, so B is a ring of rows, one row per collection step, each row holding
 one transition per env: leaves shaped (capacity_per_env, num_envs, ...), one shared write pointer. Every
 stored transition carries its env's episode_id (a per-env int32 counter), which lets PER find the
-transitions of a ranked episode without any host bookkeeping. "An episode" is per env instance (GUIDE.md
-section 4): each env keeps a ring of its last E_p completed episodes (id, success, return).
+transitions of a ranked episode without any host bookkeeping. Each env keeps a ring of its last completed
+episodes (id, success, return); a ranking takes the episodes completed since the previous one over all envs of
+the seed (see `rank_and_transfer`).
 
 Transitions are any pytree of arrays (normally `td3.Transition`); size-0 leaves (task 1's obs_o) cost nothing.
 
@@ -27,13 +28,13 @@ from flax import struct
 
 @dataclasses.dataclass(frozen=True)
 class ReplayConfig:
-    """Sizes of B and B_p and the PER schedule of eq. (42). The paper gives no buffer sizes: at the default 32
-    envs per seed B holds 32 * 4096 = 131k transitions (about a task's worth), ~0.2 GB per seed with the task-2
-    observation."""
+    """Sizes of B and B_p and the PER schedule of eq. (42). The paper gives no buffer sizes: at the default 256
+    envs per seed B holds 256 * 1024 = 262k transitions (more than task 1's 150k), ~0.4 GB per seed with the
+    task-2 observation."""
 
-    capacity_per_env: int = 4096  # rows of B (one transition per env per row)
+    capacity_per_env: int = 1024  # rows of B (one transition per env per row)
     priority_capacity: int = 262_144  # transitions in B_p
-    episodes_per_interval: int = 4  # E_p: completed episodes per env between two rankings
+    episodes_per_interval: int = 4  # E_p: completed episodes (all envs of a seed together) that a ranking needs
     lambda_max: float = 0.5  # largest share of a minibatch drawn from B_p, eq. (42)
 
     def problems(self) -> list[str]:
@@ -72,16 +73,18 @@ class PriorityBuffer:
 
 @struct.dataclass
 class PERState:
-    """Episode info delta of Algorithm 1, per env, plus the recent success rate psi and lambda of eq. (42)."""
+    """Episode info delta of Algorithm 1: per env, a ring of its last completed episodes, plus the recent success
+    rate psi and lambda of eq. (42)."""
 
-    episode_id: jnp.ndarray  # (num_envs, E_p) int32, ring of the last E_p completed episodes
-    success: jnp.ndarray  # (num_envs, E_p) bool
-    episode_return: jnp.ndarray  # (num_envs, E_p) float32
-    completed: jnp.ndarray  # (num_envs,) int32, completed episodes so far (ring slot = completed % E_p)
-    unranked: jnp.ndarray  # (num_envs,) int32, completed since this env was last ranked
-    psi: jnp.ndarray  # float32, success rate of the episodes ranked by the latest ranking that ranked any
+    episode_id: jnp.ndarray  # (num_envs, slots) int32, ring of the env's last `slots` completed episodes
+    success: jnp.ndarray  # (num_envs, slots) bool
+    episode_return: jnp.ndarray  # (num_envs, slots) float32
+    completed: jnp.ndarray  # (num_envs,) int32, completed episodes so far (ring slot = completed % slots)
+    unranked: jnp.ndarray  # (num_envs,) int32, completed since the last ranking
+    psi: jnp.ndarray  # float32, success rate of the episodes of the latest ranking
     lam: jnp.ndarray  # float32, lambda of eq. (42) for psi
     lambda_max: float = struct.field(pytree_node=False)
+    episodes_per_interval: int = struct.field(pytree_node=False)  # E_p
 
 
 def _zeros_like_with(example, *lead: int):
@@ -145,10 +148,11 @@ def priority_fraction(psi: jnp.ndarray, lambda_max: float) -> jnp.ndarray:
     return jnp.where(psi < 0.4, lambda_max, jnp.where(psi <= 0.8, ramp, 0.0)).astype(jnp.float32)
 
 
-def init_per(num_envs: int, episodes_per_interval: int, lambda_max: float) -> PERState:
-    """Empty episode info delta of Algorithm 1 (line 1); psi starts at 0, so lambda starts at lambda_max
-    (eq. (42)), though `sample_mixed` draws nothing from B_p while it is empty."""
-    shape = (num_envs, episodes_per_interval)
+def init_per(num_envs: int, slots: int, episodes_per_interval: int, lambda_max: float) -> PERState:
+    """Empty episode info delta of Algorithm 1 (line 1), remembering `slots` completed episodes per env between two
+    rankings; psi starts at 0, so lambda starts at lambda_max (eq. (42)), though `sample_mixed` draws nothing from
+    B_p while it is empty."""
+    shape = (num_envs, slots)
     psi = jnp.zeros((), jnp.float32)
     return PERState(
         episode_id=jnp.zeros(shape, jnp.int32),
@@ -159,11 +163,20 @@ def init_per(num_envs: int, episodes_per_interval: int, lambda_max: float) -> PE
         psi=psi,
         lam=priority_fraction(psi, lambda_max),
         lambda_max=lambda_max,
+        episodes_per_interval=episodes_per_interval,
     )
 
 
-def init(config: ReplayConfig, example_transition, num_envs: int) -> tuple[UniformBuffer, PriorityBuffer, PERState]:
-    """B, B_p and delta of Algorithm 1 line 1, after checking config (ValueError listing every bad field)."""
+def episode_slots(config: ReplayConfig, steps_per_ranking: int) -> int:
+    """Completed episodes an env must remember when rankings are `steps_per_ranking` agent steps apart: fewer than
+    E_p wait unranked, and each of those steps can end one more."""
+    return config.episodes_per_interval - 1 + steps_per_ranking
+
+
+def init(config: ReplayConfig, example_transition, num_envs: int,
+         slots: int) -> tuple[UniformBuffer, PriorityBuffer, PERState]:
+    """B, B_p and delta of Algorithm 1 line 1 (delta with `slots` episodes per env, see `episode_slots`), after
+    checking config (ValueError listing every bad field)."""
     bad = config.problems()
     if not (isinstance(num_envs, int) and num_envs > 0):
         bad.append(f"num_envs={num_envs}: must be an integer > 0")
@@ -172,7 +185,7 @@ def init(config: ReplayConfig, example_transition, num_envs: int) -> tuple[Unifo
     return (
         init_uniform(example_transition, config.capacity_per_env, num_envs),
         init_priority(example_transition, config.priority_capacity),
-        init_per(num_envs, config.episodes_per_interval, config.lambda_max),
+        init_per(num_envs, slots, config.episodes_per_interval, config.lambda_max),
     )
 
 
@@ -184,10 +197,10 @@ def record_episodes(
     episode_return: jnp.ndarray,
 ) -> PERState:
     """Algorithm 1's episode info delta: for each env with done_mask, push (episode_id, success, return R_t) of
-    the episode that just ended into its ring of the last E_p episodes. All arguments are (num_envs,)."""
-    e_p = per.episode_id.shape[1]
+    the episode that just ended into its ring. All arguments are (num_envs,)."""
+    slots = per.episode_id.shape[1]
     done = done_mask.astype(bool)
-    write = done[:, None] & (jnp.arange(e_p)[None, :] == (per.completed % e_p)[:, None])
+    write = done[:, None] & (jnp.arange(slots)[None, :] == (per.completed % slots)[:, None])
     step = done.astype(jnp.int32)
     return per.replace(
         episode_id=jnp.where(write, episode_id.astype(jnp.int32)[:, None], per.episode_id),
@@ -198,33 +211,42 @@ def record_episodes(
     )
 
 
-def _top_half(success: jnp.ndarray, episode_return: jnp.ndarray) -> jnp.ndarray:
-    """(num_envs, E_p) mask of each env's best floor(E_p / 2) episodes: successes first, then higher return,
-    ties by ring slot."""
-    e_p = success.shape[1]
-    s_i, s_j = success[:, :, None], success[:, None, :]
-    r_i, r_j = episode_return[:, :, None], episode_return[:, None, :]
-    slot = jnp.arange(e_p)
-    earlier = (slot[None, :] < slot[:, None])[None]  # [i, j]: slot j before slot i
-    beats = (s_j & ~s_i) | ((s_j == s_i) & ((r_j > r_i) | ((r_j == r_i) & earlier)))  # j ranks above i
-    return beats.sum(axis=-1) < e_p // 2
+def _unranked_slots(per: PERState) -> jnp.ndarray:
+    """(num_envs, slots) mask of the ring slots holding episodes completed since the last ranking."""
+    slots = per.episode_id.shape[1]
+    age = (per.completed[:, None] - 1 - jnp.arange(slots)[None, :]) % slots  # 0 = the env's latest episode
+    return age < jnp.minimum(per.unranked, slots)[:, None]
+
+
+def _top_half(candidate: jnp.ndarray, success: jnp.ndarray, episode_return: jnp.ndarray) -> jnp.ndarray:
+    """Mask (same shape) of the best floor(n / 2) of the n candidates: successes first, then higher return (a
+    non-finite return last), ties by flat position."""
+    flat = candidate.reshape(-1)
+    score = jnp.where(jnp.isfinite(episode_return), episode_return, -jnp.inf).reshape(-1)
+    order = jnp.lexsort((jnp.arange(flat.size), -score, ~success.reshape(-1), ~flat))  # last key sorts first
+    rank = jnp.zeros(flat.size, jnp.int32).at[order].set(jnp.arange(flat.size, dtype=jnp.int32))
+    return (flat & (rank < jnp.sum(flat) // 2)).reshape(candidate.shape)
 
 
 def rank_and_transfer(
     per: PERState, buf: UniformBuffer, pbuf: PriorityBuffer
 ) -> tuple[PERState, PriorityBuffer]:
-    """Algorithm 1 lines 6-9 and eq. (42), for every env with >= E_p unranked completed episodes: rank its last
-    E_p episodes by (success, return), copy the transitions of the top 50% still in B into B_p, reset its
-    count; psi := success rate of all episodes ranked now (unchanged if none), lambda := eq. (42) of psi.
+    """Algorithm 1 lines 6-9 and eq. (42), over all envs of a seed together: once at least E_p episodes were
+    completed since the last ranking, rank all of them by (success, return), copy the transitions of the top 50%
+    still in B into B_p, and set psi := the success rate of all ranked episodes, lambda := eq. (42) of psi. With fewer, nothing
+    changes (the episodes wait for the next call).
 
-    If more transitions qualify than B_p holds, the last priority_capacity of them are kept.
+    The paper ranks every E_p episodes of its single env; with many envs the episodes of an epoch arrive
+    together, and ranking them per env would need E_p episodes from every env (400 task-2 episodes over 256 envs
+    give each fewer than 2). If more transitions qualify than B_p holds, the last priority_capacity are kept.
     """
-    e_p = per.episode_id.shape[1]
     capacity, num_envs = buf.episode_id.shape
     p_capacity = jax.tree.leaves(pbuf.data)[0].shape[0]
 
-    ready = per.unranked >= e_p
-    chosen = _top_half(per.success, per.episode_return) & ready[:, None]
+    candidate = _unranked_slots(per)
+    n_ranked = jnp.sum(candidate, dtype=jnp.int32)
+    ready = n_ranked >= per.episodes_per_interval
+    chosen = _top_half(candidate, per.success, per.episode_return) & ready
     chosen_ids = jnp.where(chosen, per.episode_id, -1)  # episode ids are >= 0
     valid_row = jnp.arange(capacity) < buf.size
     match = jnp.any(buf.episode_id[:, :, None] == chosen_ids[None, :, :], axis=-1) & valid_row[:, None]
@@ -245,9 +267,8 @@ def rank_and_transfer(
         data=data, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity)
     )
 
-    n_ranked = jnp.sum(ready) * e_p
-    successes = jnp.sum(per.success & ready[:, None])
-    psi = jnp.where(n_ranked > 0, successes / jnp.maximum(n_ranked, 1), per.psi).astype(jnp.float32)
+    successes = jnp.sum(per.success & candidate)
+    psi = jnp.where(ready, successes / jnp.maximum(n_ranked, 1), per.psi).astype(jnp.float32)
     per = per.replace(
         unranked=jnp.where(ready, 0, per.unranked), psi=psi, lam=priority_fraction(psi, per.lambda_max)
     )

@@ -11,6 +11,7 @@ import pathlib
 import shutil
 import signal
 import sys
+import threading
 import time
 
 import jax
@@ -122,8 +123,7 @@ class Interrupt:
 def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib.Path]:
     made = [plots.reward_figure(history, 1, out / "task1_capture_reward.png"),
             plots.reward_figure(history, 2, out / "task2_capture_reward.png"),
-            plots.success_figure(history, cfg.train.num_envs, cfg.replay.episodes_per_interval,
-                                 out / "task2_success.png")]
+            plots.success_figure(history, cfg.replay.episodes_per_interval, out / "task2_success.png")]
     return [p for p in made if p is not None]
 
 
@@ -147,6 +147,40 @@ def _progress(task: training.Task, h: dict, rate: float) -> str:
             f"{rate:>9,.0f} steps/s | success {seed_mean(h['success_rate']):.2f} | "
             f"collision {seed_mean(h['collision_rate']):.2f} | return_c {seed_mean(h['return_c']):8.2f} | "
             f"return_o {seed_mean(h['return_o']):7.2f}{memory}")
+
+
+class CompileAhead:
+    """A task's epoch function, traced and compiled for its carry's shapes in a daemon thread, so that task 2
+    compiles while task 1 trains (an interrupted run exits without waiting for it). Tracing holds the GIL, so
+    a CompileAhead given `after` starts tracing once that one has been traced, during its compile."""
+
+    def __init__(self, task: training.Task, after: CompileAhead | None = None):
+        self._result = None
+        self.traced = threading.Event()
+        self._thread = threading.Thread(target=self._compile, args=(task, after), daemon=True)
+        self._thread.start()
+
+    def _compile(self, task: training.Task, after: CompileAhead | None) -> None:
+        try:
+            if after is not None:
+                after.traced.wait()
+            lowered = task.epoch_fn.lower(training.abstract_seeds(task))
+            self.traced.set()
+            self._result = lowered.compile()
+        except BaseException as e:  # re-raised in the main thread by get()
+            self._result = e
+        finally:
+            self.traced.set()
+
+    def ready(self) -> bool:
+        return not self._thread.is_alive()
+
+    def get(self):
+        """The compiled epoch function (blocks until it is compiled; re-raises a failed compile)."""
+        self._thread.join()
+        if isinstance(self._result, BaseException):
+            raise self._result
+        return self._result
 
 
 def _stopped(problem: str, out: pathlib.Path, saved: int | None) -> RunError:
@@ -175,21 +209,26 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     logger = Logger(out, history)
     key = jax.random.PRNGKey(cfg.train.seed)
     global_epoch, agents, saved = 0, None, mngr.latest_step()
+    started = time.perf_counter()
+    tasks = {t: training.Task(cfg, robot, t) for t in (1, 2)}
+    print("compiling the epoch functions of both tasks (minutes; task 2 compiles while task 1 trains)...",
+          flush=True)
+    compiled = {}
+    for t in (1, 2):
+        if start is None or start[0] <= t:
+            compiled[t] = CompileAhead(tasks[t], after=compiled.get(t - 1))
     try:
         for task_id in (1, 2):
-            task = training.Task(cfg, robot, task_id)
+            task = tasks[task_id]
             first_epoch = global_epoch
             k_task = jax.random.fold_in(key, task_id)
             if start is not None and start[0] > task_id:  # this task finished before the checkpoint
                 global_epoch += task.epochs
-                like = sharding.abstract(jax.eval_shape(
-                    lambda: training.init_seeds(task, k_task, None if task_id == 1 else agents)), task.mesh)
                 if start[0] == task_id + 1 and start[1] == global_epoch:
-                    agents = checkpoint.restore(mngr, start[1], like).agent
+                    agents = checkpoint.restore(mngr, start[1], training.abstract_seeds(task, agents)).agent
                 continue
             if start is not None and start[0] == task_id:
-                like = sharding.abstract(jax.eval_shape(lambda: training.init_seeds(task, k_task, agents)), task.mesh)
-                carry = checkpoint.restore(mngr, start[1], like)
+                carry = checkpoint.restore(mngr, start[1], training.abstract_seeds(task, agents))
                 print(f"resumed task {task_id} at epoch {int(np.asarray(carry.epoch)[0])} from checkpoint "
                       f"{start[1]}", flush=True)
                 start = None
@@ -200,10 +239,12 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             env_steps = sum(h["env_steps_delta"] for h in history)
             updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
             skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
-            print(f"task {task_id}: compiling its epoch function (the first epoch takes minutes)...", flush=True)
+            if task_id != min(compiled) and not compiled[task_id].ready():
+                print(f"task {task_id}: waiting for its epoch function to finish compiling...", flush=True)
+            epoch_fn = compiled[task_id].get()
             for epoch in range(done_epochs, task.epochs):
                 t0 = time.perf_counter()
-                carry, metrics = task.epoch_fn(carry)
+                carry, metrics = epoch_fn(carry)
                 h = _to_host(metrics)
                 dt = time.perf_counter() - t0
                 global_epoch += 1
@@ -212,7 +253,8 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
                 updates += cfg.train.updates_per_epoch * cfg.train.seeds
                 skipped += float(np.sum(h["skipped_updates"]))
                 h |= {"task": task_id, "epoch": epoch + 1, "env_steps": env_steps, "env_steps_delta": delta,
-                      "seconds": dt, "device_peak_gib": device_peak_gib()}
+                      "seconds": dt, "wall_seconds": time.perf_counter() - started,  # since train() began
+                      "device_peak_gib": device_peak_gib()}
                 history.append(h)
                 try:
                     logger.log(h)
@@ -243,6 +285,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
         mngr.close()
     made = figures(out, cfg, history)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
+               "wall_seconds": time.perf_counter() - started,  # of this process (after a resume: since it)
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
                "figures": [str(p) for p in made], "checkpoint": global_epoch}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -66,7 +66,8 @@ class Task:
             obs_c=env_state.obs_c[0], obs_o=self._stored_obs_o(env_state.obs_o[0]), action=jnp.zeros(ACTION_DIM),
             reward_c=jnp.zeros(()), reward_o=jnp.zeros(()), next_obs_c=env_state.obs_c[0],
             next_obs_o=self._stored_obs_o(env_state.obs_o[0]), discount=jnp.zeros(()))
-        buffer, priority, per = replay.init(self.cfg.replay, example, num_envs)
+        slots = replay.episode_slots(self.cfg.replay, self.cfg.train.steps_per_epoch)  # ranked once per epoch
+        buffer, priority, per = replay.init(self.cfg.replay, example, num_envs, slots)
         return Carry(agent=agent, env=env_state, buffer=buffer, priority=priority, per=per,
                      episode_id=jnp.zeros(num_envs, jnp.int32), epoch=jnp.zeros((), jnp.int32), key=key)
 
@@ -140,6 +141,14 @@ class Task:
             **{k: jnp.mean(v) for k, v in learn.items() if k not in ("skipped", "actor_updated")},
         }
         return c.replace(epoch=c.epoch + 1), metrics
+
+
+def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
+    """The shapes and shardings of `init_seeds(task, key, agents)` without building it (for restoring a checkpoint
+    and compiling ahead of time); task 2 takes its agents' shapes from task 1's when `agents` is None."""
+    if task.task == 2 and agents is None:
+        agents = abstract_seeds(Task(task.cfg, task.robot, 1, task.mesh)).agent
+    return sharding.abstract(jax.eval_shape(lambda: init_seeds(task, jax.random.PRNGKey(0), agents)), task.mesh)
 
 
 def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:

@@ -1,10 +1,14 @@
 """The MJCF and its loader: structure, physical data from GUIDE.md section 3, overrides, bad files."""
 
+import copy
 import pathlib
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from mujoco import mjx
 
 from mjx_debris import model
 
@@ -80,5 +84,37 @@ def test_mjcf_without_base(tmp_path):
 
 def test_bad_values():
     with pytest.raises(model.ModelError) as e:
-        model.load(model.ModelConfig(base_mass=-1, integrator="leapfrog"))
+        model.load(model.ModelConfig(base_mass=-1, integrator="leapfrog", solver_iterations=0))
     assert "model.base_mass=-1" in str(e.value) and "model.integrator='leapfrog'" in str(e.value)
+    assert "model.solver_iterations=0: must be an integer >= 1" in str(e.value)
+
+
+def test_capped_solver_matches_c_mujoco_pushing_into_joint_limits():
+    """The default solver caps (4 Newton / 8 line-search iterations) against float64 C MuJoCo with its own
+    defaults (100 / 50): 0.5 s of every arm joint driven into a limit at 1 rad/s and 20 Nm."""
+    r = model.load()
+    assert (r.mj.opt.iterations, r.mj.opt.ls_iterations) == (4, 8)
+    lo, hi = r.mj.jnt_range[1:, 0], r.mj.jnt_range[1:, 1]
+    side = np.random.default_rng(0).integers(0, 2, (8, 7)).astype(bool)
+    qpos = np.tile(r.mj.qpos0, (8, 1))
+    qpos[:, 7:] = np.where(side, 0.99 * hi, 0.99 * lo)
+    qvel = np.zeros((8, r.mj.nv))
+    qvel[:, 6:] = np.where(side, 1.0, -1.0)
+    ctrl = np.where(side, 20.0, -20.0)
+    ref_model = copy.copy(r.mj)
+    ref_model.opt.iterations, ref_model.opt.ls_iterations = 100, 50
+    expected = []
+    for b in range(8):
+        d = mujoco.MjData(ref_model)
+        d.qpos[:], d.qvel[:], d.ctrl[:] = qpos[b], qvel[b], ctrl[b]
+        for _ in range(100):
+            mujoco.mj_step(ref_model, d)
+        expected.append(d.qpos[7:].copy())
+    assert np.max(np.maximum(np.array(expected) - hi, lo - np.array(expected))) > 0.1  # the limits are active
+
+    def rollout(q, v, u):
+        d = mjx.make_data(r.mjx).replace(qpos=q, qvel=v, ctrl=u)
+        return jax.lax.scan(lambda d, _: (mjx.step(r.mjx, d), None), d, None, length=100)[0].qpos[7:]
+
+    got = jax.jit(jax.vmap(rollout))(*(jnp.asarray(x, jnp.float32) for x in (qpos, qvel, ctrl)))
+    np.testing.assert_allclose(np.asarray(got), np.array(expected), atol=3e-4)

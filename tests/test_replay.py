@@ -52,7 +52,7 @@ def test_buffers_hold_size_zero_task1_obs_o():
         obs_c=jnp.zeros(38), obs_o=jnp.zeros(0), action=jnp.zeros(6), reward_c=jnp.zeros(()),
         reward_o=jnp.zeros(()), next_obs_c=jnp.zeros(38), next_obs_o=jnp.zeros(0), discount=jnp.ones(()),
     )
-    buf, pbuf, _ = replay.init(replay.ReplayConfig(capacity_per_env=3, priority_capacity=5), example, num_envs=2)
+    buf, pbuf, _ = replay.init(replay.ReplayConfig(capacity_per_env=3, priority_capacity=5), example, num_envs=2, slots=1)
     batch_of_2 = jax.tree.map(lambda x: jnp.stack([x + 1, x + 2]), example)
     buf = add(buf, batch_of_2, jnp.array([0, 0]))
     out = sample_u(buf, jax.random.PRNGKey(1), 4)
@@ -67,13 +67,16 @@ def test_eq42_schedule(psi, expected):
 
 
 # Two envs in lockstep, E_p = 4. Per env: the episode id and the end-of-episode info at each step.
-#   env 0: episodes 0..3 of lengths 2, 3, 1, 2 (done at steps 1, 4, 5, 7), then episode 4 runs on.
-#          success F, T, F, T; returns 100, 1, 5, 2 -> ranking ep3 (T, 2) > ep1 (T, 1) > ep0 (F, 100) > ep2.
-#   env 1: episodes 0..2 of lengths 3, 3, 2 (done at 2, 5, 7): only 3 completed -> not ranked yet;
-#          then episode 3 (length 1, done at step 8). All fail; returns 3, 7, -1, 7.5 -> top ep3, ep1.
+#   env 0: episodes 0..3 of lengths 2, 3, 1, 2 (done at steps 1, 4, 5, 7), then episode 4 runs on;
+#          success F, T, F, T; returns 100, 1, 5, 2.
+#   env 1: episodes 0..2 of lengths 3, 3, 2 (done at 2, 5, 7), then episode 3 (length 1, done at step 8);
+#          success T, F, F, F; returns 3, 7, -1, 7.5.
+# The 7 episodes done by step 7 rank: env 1 ep 0 (T, 3) > env 0 ep 3 (T, 2) > env 0 ep 1 (T, 1) > env 0 ep 0
+# (F, 100) > env 1 ep 1 (F, 7) > env 0 ep 2 (F, 5) > env 1 ep 2 (F, -1); the top floor(7 / 2) = 3 are the successes.
 EP_IDS = [[0, 0, 1, 1, 1, 2, 3, 3, 4], [0, 0, 0, 1, 1, 1, 2, 2, 3]]
 DONE = {(0, 1): (False, 100.0), (0, 4): (True, 1.0), (0, 5): (False, 5.0), (0, 7): (True, 2.0),
-        (1, 2): (False, 3.0), (1, 5): (False, 7.0), (1, 7): (False, -1.0), (1, 8): (False, 7.5)}
+        (1, 2): (True, 3.0), (1, 5): (False, 7.0), (1, 7): (False, -1.0), (1, 8): (False, 7.5)}
+SLOTS = 8
 
 
 def collect(buf, per, steps):
@@ -95,52 +98,65 @@ def episode_rows(env, eps):
     return {(env, EP_IDS[env][s], s) for s in range(len(EP_IDS[env])) if EP_IDS[env][s] in eps}
 
 
+def init(capacity=16, p_capacity=32, e_p=4, slots=SLOTS):
+    return replay.init(replay.ReplayConfig(capacity, p_capacity, episodes_per_interval=e_p, lambda_max=0.5), MARK, 2,
+                       slots)
+
+
 @pytest.fixture(scope="module")
 def ranked_once():
-    buf, pbuf, per = replay.init(replay.ReplayConfig(16, 32, episodes_per_interval=4, lambda_max=0.5), MARK, 2)
+    buf, pbuf, per = init()
     buf, per = collect(buf, per, range(8))
     per1, pbuf1 = rank(per, buf, pbuf)
     return buf, per, per1, pbuf1
 
 
-def test_ranking_puts_success_before_return(ranked_once):
+def test_ranking_spans_envs_and_puts_success_before_return(ranked_once):
     _, per, per1, pbuf1 = ranked_once
-    np.testing.assert_array_equal(per.unranked, [4, 3])
-    # env 0 only: episodes 3 and 1 (successes, returns 2 and 1); ep 0 (failed, return 100) stays out.
-    expected = {(0, 1, 2), (0, 1, 3), (0, 1, 4), (0, 3, 6), (0, 3, 7)}  # (env, episode, step)
-    assert as_set(pbuf1.data, pbuf1.size) == episode_rows(0, {1, 3}) == expected
-    assert int(pbuf1.size) == 5 and int(pbuf1.ptr) == 5
-    np.testing.assert_array_equal(per1.unranked, [0, 3])
-    # psi = 2 successes / 4 ranked episodes; eq. (42): 2.5 * 0.5 * (0.8 - 0.5) = 0.375
-    assert float(per1.psi) == pytest.approx(0.5) and float(per1.lam) == pytest.approx(0.375)
+    np.testing.assert_array_equal(per.unranked, [4, 3])  # env 1 alone has fewer than E_p = 4: ranked anyway
+    # the three successes (returns 3, 2, 1); env 0's ep 0 (failed, return 100) stays out
+    expected = {(1, 0, 0), (1, 0, 1), (1, 0, 2), (0, 1, 2), (0, 1, 3), (0, 1, 4), (0, 3, 6), (0, 3, 7)}
+    assert as_set(pbuf1.data, pbuf1.size) == episode_rows(0, {1, 3}) | episode_rows(1, {0}) == expected
+    assert int(pbuf1.size) == 8 and int(pbuf1.ptr) == 8
+    np.testing.assert_array_equal(per1.unranked, [0, 0])
+    # psi = 3 successes / 7 ranked episodes; eq. (42): 2.5 * 0.5 * (0.8 - 3/7)
+    assert float(per1.psi) == pytest.approx(3 / 7) and float(per1.lam) == pytest.approx(1.25 * (0.8 - 3 / 7))
 
 
-def test_next_interval_ranks_only_the_env_that_completed_it(ranked_once):
+def test_fewer_than_e_p_new_episodes_wait(ranked_once):
     buf, _, per1, pbuf1 = ranked_once
-    buf, per2 = collect(buf, per1, [8])
-    per2, pbuf2 = rank(per2, buf, pbuf1)
-    new = as_set(jax.tree.map(lambda x: x[5:], pbuf2.data), pbuf2.size - 5)
-    # env 1: all failed, returns 3, 7, -1, 7.5 -> episodes 3 and 1; env 0 has no new interval
-    assert new == episode_rows(1, {1, 3}) == {(1, 1, 3), (1, 1, 4), (1, 1, 5), (1, 3, 8)}
-    np.testing.assert_array_equal(per2.unranked, [0, 0])
-    assert float(per2.psi) == 0.0 and float(per2.lam) == pytest.approx(0.5)  # psi < 0.4 -> lambda_max
-    # nothing ready now: psi and B_p stay as they are
-    per3, pbuf3 = rank(per2, buf, pbuf2)
-    assert int(pbuf3.size) == int(pbuf2.size) == 9 and float(per3.psi) == 0.0
+    buf, per2 = collect(buf, per1, [8])  # env 1 ends episode 3: one new episode
+    per3, pbuf3 = rank(per2, buf, pbuf1)
+    np.testing.assert_array_equal(per3.unranked, [0, 1])
+    assert int(pbuf3.size) == 8 and float(per3.psi) == pytest.approx(3 / 7)
+    # with E_p = 1 it is ranked alone: psi counts only the new episode
+    per4, pbuf4 = rank(per2.replace(episodes_per_interval=1), buf, pbuf1)
+    assert int(pbuf4.size) == 8  # the top half of one episode is empty
+    assert float(per4.psi) == 0.0 and float(per4.lam) == pytest.approx(0.5)  # psi < 0.4 -> lambda_max
+    np.testing.assert_array_equal(per4.unranked, [0, 0])
+
+
+def test_ring_keeps_the_last_slots_episodes():
+    buf, pbuf, per = init(slots=2)
+    buf, per = collect(buf, per, range(8))
+    # env 0 remembers eps 2, 3 and env 1 eps 1, 2; ranked: env 0 ep 3 (T, 2) > env 1 ep 1 (F, 7)
+    _, pbuf = rank(per, buf, pbuf)
+    assert as_set(pbuf.data, pbuf.size) == episode_rows(0, {3}) | episode_rows(1, {1})
+    assert replay.episode_slots(replay.ReplayConfig(episodes_per_interval=4), 10) == 13
 
 
 def test_overflowing_priority_buffer_keeps_the_last_selected():
-    buf, pbuf, per = replay.init(replay.ReplayConfig(16, 3, episodes_per_interval=4), MARK, 2)
+    buf, pbuf, per = init(p_capacity=3)
     buf, per = collect(buf, per, range(8))
     _, pbuf = rank(per, buf, pbuf)
-    # 5 rows qualify (row-major over (row, env): steps 2, 3, 4, 6, 7 of env 0); the last 3 are kept
+    # 8 rows qualify (row-major over (row, env)); the last 3 are kept: steps 4, 6, 7 of env 0
     assert int(pbuf.size) == 3 and int(pbuf.ptr) == 0
     assert as_set(pbuf.data) == {(0, 1, 4), (0, 3, 6), (0, 3, 7)}
 
 
 def test_sample_mixed_takes_the_lambda_share_from_priority():
     marker = {"src": jnp.int32(0)}
-    buf, pbuf, per = replay.init(replay.ReplayConfig(4, 4), marker, 2)
+    buf, pbuf, per = replay.init(replay.ReplayConfig(4, 4), marker, 2, SLOTS)
     buf = add(buf, {"src": jnp.array([1, 1])}, jnp.array([0, 0]))  # B rows: src 1
     key = jax.random.PRNGKey(3)
     empty_p = sample_m(buf, pbuf, per.replace(lam=jnp.float32(0.5)), key, 16)
@@ -165,4 +181,4 @@ def test_config_problems():
         "replay.lambda_max=-0.1: must be in [0, 1]",
     ]
     with pytest.raises(ValueError, match="replay.capacity_per_env=0"):
-        replay.init(replay.ReplayConfig(capacity_per_env=0), MARK, 2)
+        replay.init(replay.ReplayConfig(capacity_per_env=0), MARK, 2, SLOTS)

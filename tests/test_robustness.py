@@ -56,11 +56,26 @@ def tiny():
 
 @pytest.fixture
 def shared_task(tiny, monkeypatch):
-    """run.train gets the module's compiled task-1 Task and init instead of building and compiling its own."""
+    """run.train gets the module's compiled task-1 Task, epoch and init instead of building and compiling its own."""
     def task(cfg, robot, task_id):
-        assert cfg == TINY and task_id == 1, "these runs must stop in task 1"
-        return tiny.task
+        assert cfg == TINY
+        return tiny.task if task_id == 1 else None  # task 2 is never reached
+
+    class Precompiled:
+        """run.CompileAhead without compiling: the module's compiled task-1 epoch."""
+
+        def __init__(self, task, after=None):
+            self.task = task
+
+        def ready(self):
+            return True
+
+        def get(self):
+            assert self.task is tiny.task, "these runs must stop in task 1"
+            return tiny.task.epoch_fn
+
     monkeypatch.setattr(training, "Task", task)
+    monkeypatch.setattr(run, "CompileAhead", Precompiled)
     monkeypatch.setattr(training, "init_seeds", tiny.init_seeds)
 
 

@@ -34,7 +34,7 @@ def run(script, *args, env, **kw):
 
 def metric_lines(out):
     lines = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in h.items() if k != "seconds"} for h in lines]
+    return [{k: v for k, v in h.items() if k not in ("seconds", "wall_seconds")} for h in lines]
 
 
 @pytest.fixture(scope="module")
