@@ -16,7 +16,7 @@ import os
 import pathlib
 import sys
 
-import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 
 
 def table(report: dict) -> str:
@@ -62,6 +62,7 @@ def main(argv=None):
         except video.NoRenderer as e:
             print(f"error: --video: {e}", file=sys.stderr)
             return 2
+    mjx_debris.use_compilation_cache()
     try:
         report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step, a.video,
                                    a.video_episodes)

@@ -13,7 +13,7 @@ import json
 import pathlib
 import sys
 
-import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 import tyro
 
 from mjx_debris import config
@@ -53,6 +53,7 @@ def parse(argv):
 def main(argv=None):
     try:
         cfg, flat = parse(sys.argv[1:] if argv is None else argv)
+        mjx_debris.use_compilation_cache()
         summary = train(cfg, pathlib.Path(flat.out), resume=flat.resume, force=flat.force)
     except (RunError, ModelError, CheckpointError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -9,7 +9,6 @@ import json
 
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
-import jax.numpy as jnp
 from mujoco import mjx
 
 from benchmarks.common import device_name, time_compiled

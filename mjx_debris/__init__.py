@@ -45,3 +45,19 @@ def _warn_if_too_late() -> None:
 
 
 _warn_if_too_late()
+
+
+def use_compilation_cache() -> str | None:
+    """Turn on JAX's persistent compilation cache (train.py and eval.py call this before compiling), so that a
+    resumed run, an eval of its checkpoints or a rerun of the same config loads its compiled functions instead
+    of compiling them again. JAX_COMPILATION_CACHE_DIR picks the directory (default: mjx-debris/jax under
+    XDG_CACHE_HOME or ~/.cache; it is never pruned, delete it to free the space);
+    JAX_ENABLE_COMPILATION_CACHE=false turns it off. Returns the directory in use, None when off."""
+    import jax
+
+    if not jax.config.jax_enable_compilation_cache:
+        return None
+    if jax.config.jax_compilation_cache_dir is None:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        jax.config.update("jax_compilation_cache_dir", os.path.join(base, "mjx-debris", "jax"))
+    return jax.config.jax_compilation_cache_dir
