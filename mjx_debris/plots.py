@@ -66,6 +66,8 @@ def success_figure(history: list[dict], episodes_per_interval: int, path: pathli
     ax.set_xlabel(f"task-2 episodes per seed (bars: ranking intervals of >= E_p = {episodes_per_interval})")
     ax.set_ylabel("successful episodes (%)")
     ax.set_ylim(0, 100)
+    ax.text(0.01, 0.97, f"all seeds, all intervals: {100 * wins.sum() / max(done.sum(), 1):.1f}% of "
+            f"{done.sum():.0f} episodes", transform=ax.transAxes, va="top")
     ax.set_title("Task 2 success percentage with PER")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
