@@ -3,7 +3,9 @@
 Task 1 (Section V.A): no obstacle. The capture point walks randomly at 0.02 m/s inside a ball around the
 ee position at the dexterous HOME configuration (the workspace centre): every agent step the direction of
 its velocity is perturbed by a Gaussian and renormalised, and where a step would leave the ball the
-velocity is mirrored about the ball's normal. The debris box is parked far away (PARKED) and is ignored.
+velocity is mirrored about the ball's normal. The capture frame keeps the identity orientation (or, with
+`random_capture_orientation`, one drawn at the start; no reward depends on it). The debris box is parked far
+away (PARKED) and is ignored.
 
 Task 2 (Section V.B): the capture point is static and rigidly attached to a rectangular box. It sits on a
 standoff of `capture_standoff` m in front of the centre of the box's +x face (a grapple fixture), so the
@@ -53,6 +55,10 @@ class TaskConfig:
     reach_radius: float = 0.85  # task 2: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
     candidates: int = 128  # task 2: placements drawn per reset, the first valid is used
+    # task 1: draw the capture frame's orientation (theta_tar of s_c) uniformly on SO(3) instead of the identity, so
+    # that Q_c, frozen in task 2, has seen it vary as it does there. Off by default: on the CPU analog it slowed
+    # task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
+    random_capture_orientation: bool = False
 
     def problems(self) -> list[str]:
         out = []
@@ -129,13 +135,15 @@ def _random_unit(key: jax.Array) -> jnp.ndarray:
 
 def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray) -> TaskState:
     """Task 1 start (Section V.A): capture point uniform in the workspace ball, velocity of speed 0.02 m/s in a random
-    direction, identity orientation; debris parked."""
+    direction, identity orientation (uniform on SO(3) with cfg.random_capture_orientation); debris parked."""
     k_dir, k_rad, k_vel = jax.random.split(key, 3)
+    k_rot = jax.random.fold_in(key, 3)
     radius = cfg.workspace_radius * jax.random.uniform(k_rad) ** (1.0 / 3.0)
+    identity = jnp.array([1.0, 0.0, 0.0, 0.0])
     return TaskState(
         capture_pos=center + radius * _random_unit(k_dir),
         capture_vel=cfg.capture_speed * _random_unit(k_vel),
-        capture_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
+        capture_quat=jaxlie.SO3.sample_uniform(k_rot).wxyz if cfg.random_capture_orientation else identity,
         debris_pos=jnp.asarray(PARKED, jnp.float32),
         debris_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
         blocked=jnp.array(False),

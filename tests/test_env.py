@@ -140,6 +140,19 @@ def test_task1_random_walk_keeps_speed_and_ball():
     assert 0.2 < cos.mean() < 0.95  # the direction is redrawn around the old one every step
 
 
+def test_task1_random_capture_orientation_is_uniform_on_so3():
+    """Haar measure oracle: the mean rotation matrix of uniform SO(3) samples is zero; by default it is identity."""
+    keys = jax.random.split(jax.random.key(5), 4000)
+    centre = jnp.array([0.6, 0.0, 0.9])
+    random = T.TaskConfig(random_capture_orientation=True)
+    quats = np.asarray(jax.vmap(lambda k: T.init_task1(k, random, centre).capture_quat)(keys))
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, rtol=1e-5)
+    mean_rotation = np.asarray(jax.vmap(lambda q: jaxlie.SO3(q).as_matrix())(jnp.asarray(quats))).mean(axis=0)
+    assert np.abs(mean_rotation).max() < 0.05  # each entry's standard error is ~0.009
+    fixed = T.init_task1(keys[0], T.TaskConfig(), centre).capture_quat
+    np.testing.assert_array_equal(np.asarray(fixed), [1.0, 0.0, 0.0, 0.0])
+
+
 def test_segment_box_intersection_hand_cases():
     q, h = jnp.array([1.0, 0.0, 0.0, 0.0]), (0.5, 0.5, 0.5)
     hit = lambda a, b: bool(T.segment_hits_box(jnp.array(a), jnp.array(b), jnp.zeros(3), q, h))
