@@ -36,8 +36,8 @@ class ModelConfig:
     contacts: bool = False  # physics contacts between link capsules (the paper uses point distances)
     joint_limits: bool = True  # iiwa14 position limits as MuJoCo limit constraints
     # Newton solver caps (MuJoCo's defaults are 100 and 50). Under vmap the solver's while_loop runs until the
-    # slowest instance of the batch stops; 4/8 left a limit-pushing rollout within the same 1.1e-4 rad of
-    # float64 C MuJoCo as 100/50 and ran 1.25-1.4x faster on a CPU (benchmarks/RESULTS.md, "Solver iterations").
+    # slowest instance of the batch stops; 4/8 left a limit-pushing rollout within the same 1.04e-4 rad of
+    # float64 C MuJoCo as 100/50 and ran 1.39x faster on a CPU (benchmarks/RESULTS.md, "Solver iterations").
     solver_iterations: int = 4
     solver_ls_iterations: int = 8
     mjcf: str = str(DEFAULT_MJCF)

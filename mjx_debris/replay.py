@@ -233,8 +233,8 @@ def rank_and_transfer(
 ) -> tuple[PERState, PriorityBuffer]:
     """Algorithm 1 lines 6-9 and eq. (42), over all envs of a seed together: once at least E_p episodes were
     completed since the last ranking, rank all of them by (success, return), copy the transitions of the top 50%
-    still in B into B_p, and set psi := the success rate of all ranked episodes, lambda := eq. (42) of psi. With fewer, nothing
-    changes (the episodes wait for the next call).
+    still in B into B_p, and set psi := the success rate of all ranked episodes, lambda := eq. (42) of psi. With
+    fewer, nothing changes (the episodes wait for the next call).
 
     The paper ranks every E_p episodes of its single env; with many envs the episodes of an epoch arrive
     together, and ranking them per env would need E_p episodes from every env (400 task-2 episodes over 256 envs

@@ -285,7 +285,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
         mngr.close()
     made = figures(out, cfg, history)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
-               "wall_seconds": time.perf_counter() - started,  # of this process (after a resume: since it)
+               "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
                "figures": [str(p) for p in made], "checkpoint": global_epoch}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
