@@ -1,7 +1,10 @@
-"""Helpers shared by the benchmark scripts: device name, compiling many functions at once, and a timing loop that
-excludes compilation."""
+"""Helpers shared by the benchmark scripts: device name, compiling many functions at once, a timing loop that
+excludes compilation, and the device lock that lets several benchmark processes compile at once but time alone."""
 
 import concurrent.futures
+import contextlib
+import fcntl
+import os
 import time
 
 import jax
@@ -30,3 +33,19 @@ def compile_all(jobs: dict) -> dict:
     with concurrent.futures.ThreadPoolExecutor(len(lowered)) as pool:
         futures = {name: pool.submit(low.compile) for name, low in lowered.items()}
         return {name: f.result() for name, f in futures.items()}
+
+
+@contextlib.contextmanager
+def device_turn():
+    """Holds the file lock named by $BENCH_DEVICE_LOCK, if set, for the block: benchmark processes started together
+    (`benchmarks/parallel.sh`) compile side by side on the host but run their timed work on the device one at a time."""
+    path = os.environ.get("BENCH_DEVICE_LOCK")
+    if not path:
+        yield
+        return
+    with open(path, "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)

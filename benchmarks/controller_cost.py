@@ -18,7 +18,7 @@ import jaxlie
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import compile_all, device_name, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import controller as C
 from mjx_debris import model
@@ -70,14 +70,15 @@ def main():
     for precision in a.precision[1:]:
         with jax.default_matmul_precision(precision):
             compiled |= compile_all({m: j for m, j in jobs.items() if m[0] == precision})
-    raw = a.batch * steps / time_compiled(compiled["raw"], batch_data(robot, a.batch))
     rows = []
-    for precision, every in modes:
-        f = compiled[precision, every]
-        rate = a.batch * steps / time_compiled(f, phi, vel)
-        err = float(jnp.max(f(phi, vel)[:, 10 * SUBSTEPS:]))
-        rows.append({"precision": precision, "gradient": "every substep" if every else "once per period",
-                     "steps_per_s": rate, "ratio_to_raw": rate / raw, "max_position_error_m": err})
+    with device_turn():
+        raw = a.batch * steps / time_compiled(compiled["raw"], batch_data(robot, a.batch))
+        for precision, every in modes:
+            f = compiled[precision, every]
+            rate = a.batch * steps / time_compiled(f, phi, vel)
+            err = float(jnp.max(f(phi, vel)[:, 10 * SUBSTEPS:]))
+            rows.append({"precision": precision, "gradient": "every substep" if every else "once per period",
+                         "steps_per_s": rate, "ratio_to_raw": rate / raw, "max_position_error_m": err})
     print(f"{device_name()}, batch {a.batch}, {steps} physics steps; raw mjx.step+jac: {raw:,.0f} steps/s")
     print(f"{'precision':>9} {'gradient':>16} {'steps/s':>12} {'ratio':>7} {'max pos err (m)':>16}")
     for r in rows:

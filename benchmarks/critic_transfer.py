@@ -5,19 +5,20 @@ RUN_DIR is a train.py output; --step picks a checkpoint taken at the end of task
 `--starts` fresh episode starts of each task: the best of `--actions` random actions under min(Q_c1, Q_c2) and
 the task-1 actor's action, each as the cosine between its linear twist and the ee-frame direction to the capture
 point; and how often Q_c prefers the straight-line action of benchmarks/scripted_baseline.py to its opposite.
-A third row repeats task 2 with theta_tar (s_c[32:35]) set to the value of task 1's identity capture orientation.
+Task 2 is probed twice: with theta_tar (s_c[32:35]) following the capture frame
+(`EnvConfig.observe_capture_orientation=True`) and showing task 1's identity frame (False, the default).
 In task 2 the new actor learns its capture term only from this frozen critic (eq. 41), so it should point at
 the target there as it does in task 1. Prints a line per task and, last, one JSON line.
 """
 
 import argparse
+import dataclasses
 import json
 import pathlib
 
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 import jax.numpy as jnp
-import jaxlie
 import numpy as np
 
 from benchmarks.scripted_baseline import straight_line_policy
@@ -25,16 +26,10 @@ from mjx_debris import env as E
 from mjx_debris import evaluate, kinematics as K, model, networks
 
 
-THETA_TAR = slice(32, 35)  # in s_c, eq. (30)
-
-
-def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray, task1_theta_tar: bool = False) -> dict:
+def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
     straight = straight_line_policy(env, gain=2.0)
-    identity_angles = E.euler(env.reference.inverse() @ jaxlie.SO3.identity())
 
     def one(state):
-        if task1_theta_tar:
-            state = state.replace(obs_c=state.obs_c.at[THETA_TAR].set(identity_angles))
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
         to_target = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
         cosine = lambda a: a[:3] @ to_target / jnp.maximum(jnp.linalg.norm(a[:3]) * jnp.linalg.norm(to_target), 1e-9)
@@ -46,7 +41,7 @@ def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray, task1_theta_tar:
 
     states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), starts))
     best, actor, prefers, distance = map(np.asarray, jax.jit(jax.vmap(one))(states))
-    return {"task": env.task, "task1_theta_tar": task1_theta_tar, "distance_median_m": float(np.median(distance)),
+    return {"task": env.task, "task1_theta_tar": not env.cfg.observe_capture_orientation, "distance_median_m": float(np.median(distance)),
             "distance_range_m": [float(distance.min()), float(distance.max())],
             "critic_best_cos_median": float(np.median(best)), "critic_best_cos_above_half": float(np.mean(best > 0.5)),
             "actor_cos_median": float(np.median(actor)), "actor_cos_above_half": float(np.mean(actor > 0.5)),
@@ -67,9 +62,10 @@ def main():
     agent = jax.tree.map(lambda x: x[a.seed_index], agents)
     robot = model.load(cfg.model)
     actions = jax.random.uniform(jax.random.PRNGKey(7), (a.actions, 6), minval=-1.0, maxval=1.0)
-    envs = {t: E.make_env(robot, cfg.env, cfg.controller, t) for t in (1, 2)}
-    rows = [probe(agent, envs[1], a.starts, actions), probe(agent, envs[2], a.starts, actions),
-            probe(agent, envs[2], a.starts, actions, task1_theta_tar=True)]
+    shown, hidden = (dataclasses.replace(cfg.env, observe_capture_orientation=v) for v in (True, False))
+    envs = [E.make_env(robot, cfg.env, cfg.controller, 1), E.make_env(robot, shown, cfg.controller, 2),
+            E.make_env(robot, hidden, cfg.controller, 2)]
+    rows = [probe(agent, env, a.starts, actions) for env in envs]
     for r in rows:
         label = " with task 1's theta_tar" if r["task1_theta_tar"] else ""
         print(f"task {r['task']} starts{label} ({a.starts}): distance to target median {r['distance_median_m']:.3f} m "

@@ -14,7 +14,7 @@ import json
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
-from benchmarks.common import compile_all, device_name, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -43,22 +43,25 @@ def main():
     print(f"{'batch':>7} {'agent steps/s':>14} {'physics steps/s':>16} {'raw mjx steps/s':>16} {'ratio':>6}"
           f"   ({device_name()}, task {a.task}, {a.integrator})", flush=True)
     reset = jax.jit(jax.vmap(env.reset))
-    starts = {b: jax.eval_shape(reset, jax.random.split(jax.random.PRNGKey(0), b)) for b in a.batch}
+    keys = {b: jax.random.split(jax.random.PRNGKey(0), b) for b in a.batch}
+    starts = {b: jax.eval_shape(reset, keys[b]) for b in a.batch}
     compiled = compile_all({**{("env", b): (rollout, (starts[b], jax.random.PRNGKey(1))) for b in a.batch},
+                            **{("reset", b): (reset, (keys[b],)) for b in a.batch},
                             **{("raw", b): (raw, (jax.eval_shape(lambda: batch_data(robot, b)),)) for b in a.batch}})
     results = []
-    for b in a.batch:
-        state = reset(jax.random.split(jax.random.PRNGKey(0), b))
-        t_env = time_compiled(compiled["env", b], state, jax.random.PRNGKey(1))
-        del state
-        t_raw = time_compiled(compiled["raw", b], batch_data(robot, b))
-        agent = b * a.steps / t_env
-        physics, ceiling = agent * env.substeps, b * a.steps * env.substeps / t_raw
-        r = {"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,
-             "agent_steps_per_s": agent, "physics_steps_per_s": physics, "raw_mjx_steps_per_s": ceiling,
-             "ratio": physics / ceiling}
-        results.append(r)
-        print(f"{b:>7} {agent:>14,.0f} {physics:>16,.0f} {ceiling:>16,.0f} {physics / ceiling:>6.2f}", flush=True)
+    with device_turn():
+        for b in a.batch:
+            state = compiled["reset", b](keys[b])
+            t_env = time_compiled(compiled["env", b], state, jax.random.PRNGKey(1))
+            del state
+            t_raw = time_compiled(compiled["raw", b], batch_data(robot, b))
+            agent = b * a.steps / t_env
+            physics, ceiling = agent * env.substeps, b * a.steps * env.substeps / t_raw
+            r = {"device": device_name(), "batch": b, "task": a.task, "integrator": a.integrator,
+                 "agent_steps_per_s": agent, "physics_steps_per_s": physics, "raw_mjx_steps_per_s": ceiling,
+                 "ratio": physics / ceiling}
+            results.append(r)
+            print(f"{b:>7} {agent:>14,.0f} {physics:>16,.0f} {ceiling:>16,.0f} {physics / ceiling:>6.2f}", flush=True)
     for r in results:
         print(json.dumps(r))
 

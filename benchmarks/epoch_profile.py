@@ -18,7 +18,7 @@ import time
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
-from benchmarks.common import compile_all, device_name, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from benchmarks.env_throughput import env_rollout
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import config as config_lib
@@ -66,20 +66,21 @@ def main():
         "env": (env_rollout(task.env, k_steps), (flat_env, jax.random.PRNGKey(2))),
         "collect": (collect, (carry,)), "learn": (learn, (carry,)), "epoch": (task.epoch_fn, (carry,))})
     print("compiled every piece", flush=True)
-    record("raw physics (ceiling)", time_compiled(fns["raw"], batch_data(robot, seeds * envs)))
-    record("env steps", time_compiled(fns["env"], flat_env, jax.random.PRNGKey(2)))
-    del flat_env
-    record("collect (act+env+insert)", time_compiled(fns["collect"], carry))
-    record("learn (sample+update)", time_compiled(fns["learn"], carry))
-    carry, _ = fns["epoch"](carry)  # the donating epoch that run.train uses
-    jax.block_until_ready(carry)
-    for name, fetch in (("whole epoch", jax.block_until_ready), ("epoch incl. host fetch", jax.device_get)):
-        t0 = time.perf_counter()
-        for _ in range(a.epochs):
-            carry, metrics = fns["epoch"](carry)
-            fetch(metrics)
+    with device_turn():
+        record("raw physics (ceiling)", time_compiled(fns["raw"], batch_data(robot, seeds * envs)))
+        record("env steps", time_compiled(fns["env"], flat_env, jax.random.PRNGKey(2)))
+        del flat_env
+        record("collect (act+env+insert)", time_compiled(fns["collect"], carry))
+        record("learn (sample+update)", time_compiled(fns["learn"], carry))
+        carry, _ = fns["epoch"](carry)  # the donating epoch that run.train uses
         jax.block_until_ready(carry)
-        record(name, (time.perf_counter() - t0) / a.epochs)
+        for name, fetch in (("whole epoch", jax.block_until_ready), ("epoch incl. host fetch", jax.device_get)):
+            t0 = time.perf_counter()
+            for _ in range(a.epochs):
+                carry, metrics = fns["epoch"](carry)
+                fetch(metrics)
+            jax.block_until_ready(carry)
+            record(name, (time.perf_counter() - t0) / a.epochs)
     stats = jax.devices()[0].memory_stats() or {}
     peak = stats.get("peak_bytes_in_use")
     print(f"{'peak device memory':>28}: {peak / 2**30:10.2f} GiB" if peak else "peak device memory: not reported",

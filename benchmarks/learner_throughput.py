@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from benchmarks.common import device_name, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from mjx_debris import env as E
 from mjx_debris import td3
 from mjx_debris.networks import Actor, Critic, apply_twin, init_twin
@@ -94,13 +94,16 @@ def main():
     rows = []
     print(f"{device_name()}, task {a.task}, actor {cfg.actor_hidden}, capture {cfg.capture_hidden}, obstacle "
           f"{cfg.obstacle_hidden}, {a.updates} updates per call", flush=True)
-    for n in a.batch:
-        batch = random_batch(key, n, obs_c_dim, obs_o_dim)
-        rate = a.updates / time_compiled(loop, state, batch, key)
-        ceiling = a.updates / time_compiled(bare, carry, batch)
-        rows.append({"batch": n, "updates_per_s": rate, "bare_updates_per_s": ceiling, "ratio": rate / ceiling})
-        print(f"batch {n:>6}: td3.update {rate:>9,.0f}/s  bare MLP update {ceiling:>9,.0f}/s  ratio {rate / ceiling:.2f}",
-              flush=True)
+    batches = {n: random_batch(key, n, obs_c_dim, obs_o_dim) for n in a.batch}
+    compiled = compile_all({**{("td3", n): (loop, (state, b, key)) for n, b in batches.items()},
+                            **{("bare", n): (bare, (carry, b)) for n, b in batches.items()}})
+    with device_turn():
+        for n, batch in batches.items():
+            rate = a.updates / time_compiled(compiled["td3", n], state, batch, key)
+            ceiling = a.updates / time_compiled(compiled["bare", n], carry, batch)
+            rows.append({"batch": n, "updates_per_s": rate, "bare_updates_per_s": ceiling, "ratio": rate / ceiling})
+            print(f"batch {n:>6}: td3.update {rate:>9,.0f}/s  bare MLP update {ceiling:>9,.0f}/s  "
+                  f"ratio {rate / ceiling:.2f}", flush=True)
     print(json.dumps({"device": device_name(), "task": a.task, "updates": a.updates, "results": rows}))
 
 

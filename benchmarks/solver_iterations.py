@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from benchmarks.common import compile_all, device_name, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from mjx_debris import model
 
 
@@ -70,10 +70,11 @@ def main():
     reference = c_reference(robots[caps[0]], start, a.steps)
     arm = robots[caps[0]].idx.arm_qpos
     rows = []
-    for c in caps:
-        rate = a.batch * a.steps / time_compiled(compiled[c], *args)
-        error = float(np.max(np.abs(np.asarray(compiled[c](*args))[:, arm] - reference)))
-        rows.append({"iterations": c[0], "ls_iterations": c[1], "steps_per_s": rate, "max_error_rad": error})
+    with device_turn():
+        for c in caps:
+            rate = a.batch * a.steps / time_compiled(compiled[c], *args)
+            error = float(np.max(np.abs(np.asarray(compiled[c](*args))[:, arm] - reference)))
+            rows.append({"iterations": c[0], "ls_iterations": c[1], "steps_per_s": rate, "max_error_rad": error})
     print(f"{device_name()}, batch {a.batch}, {a.steps} steps, integrator {model.ModelConfig.integrator}")
     print(f"{'iterations':>10} {'ls_iter':>8} {'steps/s':>12} {'max |q - C| (rad)':>18}")
     for r in rows:

@@ -66,6 +66,9 @@ class EnvConfig:
     start_perturbation: float = 0.2  # start angles uniform in HOME +- this (rad)
     self_collision_distance: float = 0.05  # m, between points of non-adjacent links
     terminate_on_self_collision: bool = False
+    # False: theta_tar in s_c is always the identity frame's value (task 1's constant), so the capture critic frozen
+    # after task 1 reads task-2 states in distribution (README, "Environment"); no reward or success uses theta_tar
+    observe_capture_orientation: bool = False
     # matmul precision of physics, controller and observations (jax.default_matmul_precision); the networks keep
     # the device default (TF32 on recent GPUs). No effect on CPU.
     physics_precision: str = "highest"
@@ -217,10 +220,11 @@ class Env:
         frames = K.forward_kinematics(self.robot, d.qpos)
         twist = K.site_jacobian(self.robot, d) @ d.qvel
         p_ee = frames[-1, :3, 3]
+        capture_rot = jaxlie.SO3(t.capture_quat) if self.cfg.observe_capture_orientation else jaxlie.SO3.identity()
         obs_c = jnp.concatenate([d.qpos[idx.arm_qpos], d.qvel[idx.arm_qvel], p_ee, twist[:3],
                                  euler(self.reference.inverse() @ jaxlie.SO3.from_matrix(frames[-1, :3, :3])),
                                  twist[3:], t.capture_pos, t.capture_vel,
-                                 euler(self.reference.inverse() @ jaxlie.SO3(t.capture_quat)), jnp.zeros(3)])
+                                 euler(self.reference.inverse() @ capture_rot), jnp.zeros(3)])
         link_pts = link_points(frames[:, :3, 3], self.cfg.n_l)
         surf_pts = tasks.surface_points(t.debris_pos, t.debris_quat, self.offsets)
         obs_o = jnp.concatenate([t.debris_pos, link_pts.reshape(-1), surf_pts.reshape(-1)])

@@ -55,9 +55,9 @@ class TaskConfig:
     reach_radius: float = 0.85  # task 2: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
     candidates: int = 128  # task 2: placements drawn per reset, the first valid is used
-    # task 1: draw the capture frame's orientation (theta_tar of s_c) uniformly on SO(3) instead of the identity, so
-    # that Q_c, frozen in task 2, has seen it vary as it does there. Off by default: on the CPU analog it slowed
-    # task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
+    # task 1: draw the capture frame's orientation uniformly on SO(3) instead of the identity, so that Q_c, frozen
+    # in task 2, has seen theta_tar vary (s_c shows it only with EnvConfig.observe_capture_orientation). Off by
+    # default: on the CPU analog it slowed task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
     random_capture_orientation: bool = False
 
     def problems(self) -> list[str]:

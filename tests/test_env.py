@@ -306,6 +306,21 @@ def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, start
     assert np.all(start_gap > cfg.k_o5)
 
 
+def test_hidden_capture_orientation_shows_the_identity_frame(robot, env1, started):
+    """By default (EnvConfig.observe_capture_orientation=False) s_c is the observation of the identity capture frame,
+    task 1's, whatever the frame's orientation; with True, only theta_tar (s_c[32:35]) follows the frame."""
+    env, _, _ = env1
+    shown_env = E.make_env(robot, E.EnvConfig(observe_capture_orientation=True), C.ControllerConfig(), task=2)
+    one = jax.tree.map(lambda x: x[0], started)
+    np.testing.assert_array_equal(one.task.capture_quat, [1.0, 0.0, 0.0, 0.0])
+    turned = one.task.replace(capture_quat=jaxlie.SO3.from_rpy_radians(0.3, -0.5, 1.1).wxyz)
+    identity_obs = np.asarray(shown_env.observe(one.data, one.task)[0])
+    np.testing.assert_allclose(np.asarray(env.observe(one.data, turned)[0]), identity_obs, atol=1e-6)
+    shown = np.asarray(shown_env.observe(one.data, turned)[0])
+    changed = np.flatnonzero(np.abs(shown - identity_obs) > 1e-3)
+    assert set(changed) <= {32, 33, 34} and len(changed) > 0, changed
+
+
 def test_physics_precision_reaches_every_matmul(env1, started):
     """EnvConfig.physics_precision ('highest' by default) is on every dot of the lowered step, so a GPU's TF32
     default cannot reach the physics and controller algebra (on CPU it changes nothing)."""
