@@ -50,6 +50,8 @@ class TD3Config:
     capture_hidden: tuple[int, ...] = (400, 400)
     obstacle_hidden: tuple[int, ...] = (600, 600)
     max_grad_norm: float | None = None  # per-network global-norm gradient clipping; None: no clipping
+    # task 2's new actor starts as the task-1 policy (its weights, zero weights on s_o) instead of at random
+    task2_actor_from_task1: bool = False
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""
@@ -205,7 +207,15 @@ def new_task2_state(
             f"not obs_c_dim + action_dim = {obs_c_dim + action_dim}"
         )
     fresh = init(key, config, obs_c_dim, obs_o_dim, action_dim, use_obstacle=True)
-    return fresh.replace(capture=task1_state.capture, capture_net=task1_state.capture_net)
+    fresh = fresh.replace(capture=task1_state.capture, capture_net=task1_state.capture_net)
+    if not config.task2_actor_from_task1:
+        return fresh
+    params = jax.tree.map(lambda x: x, task1_state.actor_params)  # a copy with the same structure
+    first = "hidden_0" if config.actor_hidden else "out"
+    kernel = params["params"][first]["kernel"]
+    params["params"][first]["kernel"] = jnp.concatenate([kernel, jnp.zeros((obs_o_dim, kernel.shape[1]))], axis=0)
+    return fresh.replace(actor_params=params, actor_target=params,
+                         actor_opt_state=_optimizer(config.actor_lr, config.max_grad_norm).init(params))
 
 
 def target_values(
