@@ -41,7 +41,8 @@ def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
 
     states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), starts))
     best, actor, prefers, distance = map(np.asarray, jax.jit(jax.vmap(one))(states))
-    return {"task": env.task, "task1_theta_tar": not env.cfg.observe_capture_orientation, "distance_median_m": float(np.median(distance)),
+    return {"task": env.task, "task1_theta_tar": not env.cfg.observe_capture_orientation,
+            "distance_median_m": float(np.median(distance)),
             "distance_range_m": [float(distance.min()), float(distance.max())],
             "critic_best_cos_median": float(np.median(best)), "critic_best_cos_above_half": float(np.mean(best > 0.5)),
             "actor_cos_median": float(np.median(actor)), "actor_cos_above_half": float(np.mean(actor > 0.5)),

@@ -210,10 +210,11 @@ def new_task2_state(
     fresh = fresh.replace(capture=task1_state.capture, capture_net=task1_state.capture_net)
     if not config.task2_actor_from_task1:
         return fresh
-    params = jax.tree.map(lambda x: x, task1_state.actor_params)  # a copy with the same structure
-    first = "hidden_0" if config.actor_hidden else "out"
-    kernel = params["params"][first]["kernel"]
-    params["params"][first]["kernel"] = jnp.concatenate([kernel, jnp.zeros((obs_o_dim, kernel.shape[1]))], axis=0)
+    layers = task1_state.actor_params["params"]
+    first = "hidden_0" if task1_state.actor_net.hidden else "out"
+    kernel = layers[first]["kernel"]
+    padded = jnp.concatenate([kernel, jnp.zeros((obs_o_dim, kernel.shape[1]), kernel.dtype)], axis=0)
+    params = {"params": {**layers, first: {**layers[first], "kernel": padded}}}
     return fresh.replace(actor_params=params, actor_target=params,
                          actor_opt_state=_optimizer(config.actor_lr, config.max_grad_norm).init(params))
 
