@@ -32,15 +32,22 @@ def make_rollout(robot, cfg):
         (d, state), info = jax.lax.scan(period, (d, state), jnp.arange(PERIODS))
         return d, state, jax.tree.map(lambda x: x.reshape(-1), info)  # (PERIODS * SUBSTEPS,)
 
-    return jax.jit(jax.vmap(run))
+    compiled = jax.jit(jax.vmap(run))
+    return lambda *args: compiled(*committed(args))
+
+
+def committed(tree):
+    """The arrays placed on the default device: jit keys its cache on whether inputs are committed, and the
+    outputs of a call are, so uncommitted starts would compile every function a second time."""
+    return jax.device_put(tree, jax.devices()[0])
 
 
 @pytest.fixture(scope="module")
 def setup(robot):
-    start = jax.jit(jax.vmap(lambda phi: (lambda d: (d, C.init_state(robot, d), C.ee_pose(robot, d).wxyz_xyz,
-                                                        K.manipulability(robot, d)))(
+    init = jax.jit(jax.vmap(lambda phi: (lambda d: (d, C.init_state(robot, d), C.ee_pose(robot, d).wxyz_xyz,
+                                                       K.manipulability(robot, d)))(
         mjx.forward(robot.mjx, model.make_data(robot, phi=phi)))))
-    return start, make_rollout(robot, C.ControllerConfig())
+    return lambda phi: committed(init(phi)), make_rollout(robot, C.ControllerConfig())
 
 
 def reachable_targets(start, rng):
@@ -123,15 +130,12 @@ def test_step_compiles_once_for_batch_256(robot):
     rng = np.random.default_rng(4)
     phi = jnp.asarray(HOME + rng.uniform(-0.3, 0.3, (256, 7)), jnp.float32)
     d = jax.vmap(lambda p: mjx.forward(robot.mjx, model.make_data(robot, phi=p)))(phi)
-    state = jax.vmap(lambda d: C.init_state(robot, d))(d)
-    target = jax.vmap(lambda d: C.ee_pose(robot, d))(d)
+    state, target = jax.vmap(lambda d: (C.init_state(robot, d), C.ee_pose(robot, d)))(d)
+    d, state, target = committed((d, state, target))
     step = jax.jit(jax.vmap(lambda s, d, g: C.controlled_step(robot, cfg, s, d, g, jnp.zeros(6))))
-    d, state, info = step(state, d, target)  # data made by mjx.forward: first signature
-    d, state, info = step(state, d, target)  # data made by mjx.step: the signature of every later call
-    compiled = step._cache_size()
-    for _ in range(3):
+    for _ in range(4):  # data made by mjx.forward, then by mjx.step
         d, state, info = step(state, d, target)
-    assert step._cache_size() == compiled
+    assert step._cache_size() == 1
     assert np.all(np.isfinite(np.asarray(info["pose_error"])))
     assert d.qpos.shape == (256, robot.mj.nq)
 
