@@ -37,8 +37,8 @@ def make_rollout(robot, cfg):
 
 
 def committed(tree):
-    """The arrays placed on the default device: jit keys its cache on whether inputs are committed, and the
-    outputs of a call are, so uncommitted starts would compile every function a second time."""
+    """The arrays placed on the default device. jit keys its cache on whether its inputs are committed, and a
+    call's outputs are: uncommitted starts would compile each function a second time, at its second call."""
     return jax.device_put(tree, jax.devices()[0])
 
 
