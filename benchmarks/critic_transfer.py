@@ -11,19 +11,18 @@ In task 2 the new actor learns its capture term only from this frozen critic (eq
 the target there as it does in task 1. Prints a line per task and, last, one JSON line.
 """
 
-import argparse
 import dataclasses
 import json
-import pathlib
 
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.common import load_agent, probe_parser
 from benchmarks.scripted_baseline import straight_line_policy
 from mjx_debris import env as E
-from mjx_debris import evaluate, kinematics as K, model, networks
+from mjx_debris import kinematics as K, model, networks
 
 
 def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
@@ -50,17 +49,10 @@ def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
 
 
 def main():
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run_dir", type=pathlib.Path)
-    p.add_argument("--step", type=int)
-    p.add_argument("--starts", type=int, default=256)
+    p = probe_parser(__doc__)
     p.add_argument("--actions", type=int, default=1024)
-    p.add_argument("--seed-index", type=int, default=0)
     a = p.parse_args()
-    cfg, task, step, agents = evaluate.load(a.run_dir, a.step)
-    if task != 1:
-        raise SystemExit(f"error: checkpoint {step} is of task {task}; pass --step of the last task-1 checkpoint")
-    agent = jax.tree.map(lambda x: x[a.seed_index], agents)
+    cfg, step, agent = load_agent(a, task=1)
     robot = model.load(cfg.model)
     actions = jax.random.uniform(jax.random.PRNGKey(7), (a.actions, 6), minval=-1.0, maxval=1.0)
     shown, hidden = (dataclasses.replace(cfg.env, observe_capture_orientation=v) for v in (True, False))
