@@ -44,6 +44,7 @@ def straight_line_policy(env: E.Env, gain: float):
 
 
 def detour_policy(env: E.Env, gain: float, margin: float, link_push: float):
+    """The task-2 planner of the module docstring: a world-frame ee velocity, sent as the ee body twist action."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
 
