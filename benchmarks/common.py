@@ -1,18 +1,13 @@
 """Helpers shared by the benchmark scripts: device name, compiling many functions at once, a timing loop that
-excludes compilation, the device lock that lets several benchmark processes compile at once but time alone, and
-the command line and checkpoint loading of the critic probes."""
+excludes compilation, and the device lock that lets several benchmark processes compile at once but time alone."""
 
-import argparse
 import concurrent.futures
 import contextlib
 import fcntl
 import os
-import pathlib
 import time
 
 import jax
-
-from mjx_debris import evaluate
 
 
 def device_name() -> str:
@@ -54,22 +49,3 @@ def device_turn():
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
-
-
-def probe_parser(doc: str) -> argparse.ArgumentParser:
-    """The critic probes' command line: RUN_DIR [--step N] [--starts 256] [--seed-index 0]."""
-    p = argparse.ArgumentParser(description=doc.split("\n")[0])
-    p.add_argument("run_dir", type=pathlib.Path)
-    p.add_argument("--step", type=int)
-    p.add_argument("--starts", type=int, default=256)
-    p.add_argument("--seed-index", type=int, default=0)
-    return p
-
-
-def load_agent(args: argparse.Namespace, task: int):
-    """(config, step, one seed's agent) of the checkpoint args.step (default: the latest) of args.run_dir, which must
-    be of `task`."""
-    cfg, found, step, agents = evaluate.load(args.run_dir, args.step)
-    if found != task:
-        raise SystemExit(f"error: checkpoint {step} is of task {found}; pass --step of a task-{task} checkpoint")
-    return cfg, step, jax.tree.map(lambda x: x[args.seed_index], agents)

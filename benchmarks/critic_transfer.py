@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.common import load_agent, probe_parser
+from benchmarks.probe_cli import load_agent, probe_parser
 from benchmarks.scripted_baseline import straight_line_policy
 from mjx_debris import env as E
 from mjx_debris import kinematics as K, model, networks

@@ -1,0 +1,27 @@
+"""The command line and checkpoint loading shared by the critic probes (critic_transfer, obstacle_critic_probe)."""
+
+import argparse
+import pathlib
+
+import jax
+
+from mjx_debris import evaluate
+
+
+def probe_parser(doc: str) -> argparse.ArgumentParser:
+    """The critic probes' command line: RUN_DIR [--step N] [--starts 256] [--seed-index 0]."""
+    p = argparse.ArgumentParser(description=doc.split("\n")[0])
+    p.add_argument("run_dir", type=pathlib.Path)
+    p.add_argument("--step", type=int)
+    p.add_argument("--starts", type=int, default=256)
+    p.add_argument("--seed-index", type=int, default=0)
+    return p
+
+
+def load_agent(args: argparse.Namespace, task: int):
+    """(config, step, one seed's agent) of the checkpoint args.step (default: the latest) of args.run_dir, which must
+    be of `task`."""
+    cfg, found, step, agents = evaluate.load(args.run_dir, args.step)
+    if found != task:
+        raise SystemExit(f"error: checkpoint {step} is of task {found}; pass --step of a task-{task} checkpoint")
+    return cfg, step, jax.tree.map(lambda x: x[args.seed_index], agents)
