@@ -38,16 +38,16 @@ def make_rollout(robot, cfg):
 
 def committed(tree):
     """The arrays placed on the default device. jit keys its cache on whether its inputs are committed, and a
-    call's outputs are: uncommitted starts would compile each function a second time, at its second call."""
+    call's outputs are: uncommitted first inputs would compile a function a second time, at its second call."""
     return jax.device_put(tree, jax.devices()[0])
 
 
 @pytest.fixture(scope="module")
 def setup(robot):
-    init = jax.jit(jax.vmap(lambda phi: (lambda d: (d, C.init_state(robot, d), C.ee_pose(robot, d).wxyz_xyz,
-                                                       K.manipulability(robot, d)))(
+    start = jax.jit(jax.vmap(lambda phi: (lambda d: (d, C.init_state(robot, d), C.ee_pose(robot, d).wxyz_xyz,
+                                                        K.manipulability(robot, d)))(
         mjx.forward(robot.mjx, model.make_data(robot, phi=phi)))))
-    return lambda phi: committed(init(phi)), make_rollout(robot, C.ControllerConfig())
+    return start, make_rollout(robot, C.ControllerConfig())
 
 
 def reachable_targets(start, rng):
