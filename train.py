@@ -10,6 +10,7 @@
 import argparse
 import dataclasses
 import json
+import os
 import pathlib
 import sys
 
@@ -19,7 +20,7 @@ import tyro
 from mjx_debris import config
 from mjx_debris.checkpoint import CheckpointError
 from mjx_debris.model import ModelError
-from mjx_debris.run import RunError, train
+from mjx_debris.run import RunError, compiling, train
 
 
 def parse(argv):
@@ -58,9 +59,17 @@ def main(argv=None):
     except (RunError, ModelError, CheckpointError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a second Ctrl-C
+        print("interrupted; nothing written since the last checkpoint", file=sys.stderr)
+        return 130
     print(json.dumps(summary))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if compiling():  # task 2 still compiling after a Ctrl-C or an error in task 1: leave without the teardown
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

@@ -149,6 +149,15 @@ def _progress(task: training.Task, h: dict, rate: float) -> str:
             f"return_o {seed_mean(h['return_o']):7.2f}{memory}")
 
 
+_compile_threads: list[threading.Thread] = []
+
+
+def compiling() -> bool:
+    """Whether a CompileAhead is still compiling. The interpreter's teardown aborts the process ("FATAL:
+    exception not rethrown") if it stops a thread inside XLA's compiler, so train.py then exits with os._exit."""
+    return any(t.is_alive() for t in _compile_threads)
+
+
 class CompileAhead:
     """A task's epoch function, traced and compiled for its carry's shapes in a daemon thread, so that task 2
     compiles while task 1 trains (an interrupted run exits without waiting for it). Tracing holds the GIL, so
@@ -159,6 +168,7 @@ class CompileAhead:
         self.traced = threading.Event()
         self._thread = threading.Thread(target=self._compile, args=(task, after), daemon=True)
         self._thread.start()
+        _compile_threads.append(self._thread)
 
     def _compile(self, task: training.Task, after: CompileAhead | None) -> None:
         try:
