@@ -20,13 +20,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.probe_cli import load_agent, probe_parser
-from benchmarks.scripted_baseline import straight_line_policy
 from mjx_debris import env as E
-from mjx_debris import kinematics as K, model, networks
+from mjx_debris import kinematics as K, model, networks, planner
 
 
 def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
-    straight = straight_line_policy(env, gain=2.0)
+    straight = planner.straight_line(env)
 
     def one(state):
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]

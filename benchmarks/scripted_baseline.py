@@ -2,17 +2,11 @@
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
        [--margin 0.12] [--link-push 2.0] [--preset paper]
-The action is the ee body twist that a proportional law asks for: linear part gain * (goal - P_ee) in the ee
-frame, in units of env.max_linear_twist and clipped to [-1, 1]; angular part zero.
-- straight: goal = P_tar, the box ignored. In task 1 it shows that the env and controller let a point be tracked,
-  in task 2 how often the box blocks the straight path.
-- detour (task 2): a planner that knows the box. While the ee is behind the plane of the capture face, the goal is
-  a waypoint `margin` in front of P_tar along the face normal, and within `margin` of the box the part of the
-  velocity that points into the box is replaced by a push out of it, so the ee slides round; once in front of that
-  plane it goes straight to P_tar. The arm point of eq. (33) nearest the box, when within `margin` of it, adds a
-  push of `link_push` times the ee speed (scaled by how deep it is) along that point's way out of the box to the
-  ee velocity. It steers the ee only and the controller places the links, so its success rate is a lower bound
-  on what the task geometry allows, not an upper one.
+The policies are `mjx_debris.planner`'s (its docstring says how each steers):
+- straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
+  blocks the straight path.
+- detour (task 2): it steers the ee only and the controller places the links, so its success rate is a lower
+  bound on what the task geometry allows, not an upper one.
 Prints the first episode of each env: success and collision rates, episode lengths, the closest approach to the
 capture point; last, one JSON line.
 """
@@ -23,54 +17,13 @@ import json
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 import jax.numpy as jnp
-import jaxlie
 import numpy as np
 
 from benchmarks.common import device_name
 from mjx_debris import config as config_lib
 from mjx_debris import env as E
-from mjx_debris import kinematics as K
 from mjx_debris import model
-from mjx_debris import tasks
-
-
-def straight_line_policy(env: E.Env, gain: float):
-    def act(state: E.State) -> jnp.ndarray:
-        ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
-        error_in_ee = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
-        return jnp.concatenate([jnp.clip(gain * error_in_ee / env.cfg.max_linear_twist, -1.0, 1.0), jnp.zeros(3)])
-
-    return act
-
-
-def detour_policy(env: E.Env, gain: float, margin: float, link_push: float):
-    """The task-2 planner of the module docstring: a world-frame ee velocity, sent as the ee body twist action."""
-    half = env.cfg.task.box_half_size
-    front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
-
-    def act(state: E.State) -> jnp.ndarray:
-        frames = K.forward_kinematics(env.robot, state.data.qpos)
-        ee, t = frames[-1], state.task
-        p = ee[:3, 3]
-        normal = jaxlie.SO3(t.debris_quat).as_matrix()[:, 0]
-        in_front = (p - t.debris_pos) @ normal >= front
-        goal = jnp.where(in_front, t.capture_pos, t.capture_pos + margin * normal)
-        velocity = gain * (goal - p)
-        clearance, outward = jax.value_and_grad(tasks.box_distance)(p, t.debris_pos, t.debris_quat, half)
-        outward = outward / jnp.maximum(jnp.linalg.norm(outward), 1e-9)
-        speed = jnp.linalg.norm(velocity)
-        slide = velocity - jnp.minimum(velocity @ outward, 0.0) * outward
-        slide = slide + speed * jnp.clip((margin - clearance) / margin, 0.0, 1.0) * outward
-        velocity = jnp.where(in_front | (clearance > margin), velocity, slide)
-        pts = E.link_points(frames[:, :3, 3], env.cfg.n_l)
-        link_clear, link_out = jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
-            pts, t.debris_pos, t.debris_quat, half)
-        i = jnp.argmin(link_clear)
-        push = link_push * speed * jnp.clip((margin - link_clear[i]) / margin, 0.0, 1.0)
-        velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
-        return jnp.concatenate([jnp.clip(ee[:3, :3].T @ velocity / env.cfg.max_linear_twist, -1.0, 1.0), jnp.zeros(3)])
-
-    return act
+from mjx_debris import planner
 
 
 def first_episodes(env: E.Env, act, keys, gamma: float):
@@ -102,9 +55,10 @@ def main():
     p.add_argument("--task", type=int, default=2, choices=(1, 2))
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--policy", default="straight", choices=("straight", "detour"))
-    p.add_argument("--gain", type=float, default=2.0, help="1/s")
-    p.add_argument("--margin", type=float, default=0.12, help="detour: waypoint standoff and box clearance (m)")
-    p.add_argument("--link-push", type=float, default=2.0,
+    p.add_argument("--gain", type=float, default=planner.GAIN, help="1/s")
+    p.add_argument("--margin", type=float, default=planner.MARGIN,
+                   help="detour: waypoint standoff and box clearance (m)")
+    p.add_argument("--link-push", type=float, default=planner.LINK_PUSH,
                    help="detour: push of the arm point nearest the box out of it, in units of the ee speed")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--seed", type=int, default=0)
@@ -115,9 +69,9 @@ def main():
         p.error("--policy detour needs --task 2 (task 1 has no box)")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     if a.policy == "straight":
-        policy = straight_line_policy(env, a.gain)
+        policy = planner.straight_line(env, a.gain)
     else:
-        policy = detour_policy(env, a.gain, a.margin, a.link_push)
+        policy = planner.detour(env, a.gain, a.margin, a.link_push)
     success, collided, length, closest, return_c, return_o = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)

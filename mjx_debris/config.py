@@ -28,6 +28,9 @@ class LoopConfig:
     task1_episodes: int = 1500  # per seed, all envs together; the paper converged after ~1200
     task2_episodes: int = 400  # per seed, all envs together; the paper converged after ~200-300
     warmup_epochs: int = 2  # uniform random actions before the actor acts (5,120 transitions per seed)
+    # task-2 epochs after the warmup that act with the detour planner (mjx_debris/planner.py) plus exploration
+    # noise instead of the actor: demonstrations for B and, through the episode ranking, for B_p
+    task2_demo_epochs: int = 0
     checkpoint_every: int = 25  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
     seed: int = 0
@@ -41,8 +44,10 @@ class LoopConfig:
                 out.append(f"train.{name}={value}: must be an integer > 0")
         if not 0.0 <= self.max_skipped_fraction <= 1.0:
             out.append(f"train.max_skipped_fraction={self.max_skipped_fraction}: must be in [0, 1]")
-        if not (isinstance(self.warmup_epochs, int) and self.warmup_epochs >= 0):
-            out.append(f"train.warmup_epochs={self.warmup_epochs}: must be an integer >= 0")
+        for name in ("warmup_epochs", "task2_demo_epochs"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 0):
+                out.append(f"train.{name}={value}: must be an integer >= 0")
         return out
 
 

@@ -108,7 +108,9 @@ def box_distance(x: jnp.ndarray, pos: jnp.ndarray, quat: jnp.ndarray, half_size)
     """Signed distance of points x (..., 3) to the box surface (negative inside); the exact counterpart
     of the point distances of eqs. (37)-(38), used to place the task-2 box (Section V.B)."""
     local = jnp.abs((x - pos) @ jaxlie.SO3(quat).as_matrix()) - jnp.asarray(half_size)
-    return jnp.linalg.norm(jnp.maximum(local, 0.0), axis=-1) + jnp.minimum(local.max(axis=-1), 0.0)
+    squared = jnp.sum(jnp.maximum(local, 0.0) ** 2, axis=-1)
+    outside = jnp.where(squared > 0, jnp.sqrt(jnp.where(squared > 0, squared, 1.0)), 0.0)  # finite gradient inside
+    return outside + jnp.minimum(local.max(axis=-1), 0.0)
 
 
 def segment_hits_box(a: jnp.ndarray, b: jnp.ndarray, pos: jnp.ndarray, quat: jnp.ndarray, half_size) -> jnp.ndarray:

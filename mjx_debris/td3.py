@@ -52,6 +52,8 @@ class TD3Config:
     max_grad_norm: float | None = None  # per-network global-norm gradient clipping; None: no clipping
     # task 2's new actor starts as the task-1 policy (its weights, zero weights on s_o) instead of at random
     task2_actor_from_task1: bool = False
+    # the obstacle critics see concat(s_c, s_o) (joint angles and velocities, ee pose and twist) instead of s_o
+    obstacle_sees_capture_state: bool = False
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""
@@ -143,6 +145,11 @@ def _actor_input(obs_c: jnp.ndarray, obs_o: jnp.ndarray, use_obstacle: bool) -> 
     return jnp.concatenate([obs_c, obs_o], axis=-1) if use_obstacle else obs_c
 
 
+def obstacle_input(config: TD3Config, obs_c: jnp.ndarray, obs_o: jnp.ndarray) -> jnp.ndarray:
+    """What Q_ok of eqs. (39)-(41) see: s_o, or concat(s_c, s_o) with config.obstacle_sees_capture_state."""
+    return jnp.concatenate([obs_c, obs_o], axis=-1) if config.obstacle_sees_capture_state else obs_o
+
+
 def _init_actor(key: jax.Array, config: TD3Config, in_dim: int, action_dim: int):
     net = Actor(config.actor_hidden, action_dim)
     params = net.init(key, jnp.zeros((1, in_dim)))
@@ -176,7 +183,8 @@ def init(
     actor_in = obs_c_dim + (obs_o_dim if use_obstacle else 0)
     actor_net, actor_params, actor_opt = _init_actor(k_actor, config, actor_in, action_dim)
     capture_net, capture = _init_pair(k_capture, config, config.capture_hidden, obs_c_dim, action_dim)
-    obstacle_net, obstacle = _init_pair(k_obstacle, config, config.obstacle_hidden, obs_o_dim, action_dim)
+    obstacle_dim = obs_o_dim + (obs_c_dim if config.obstacle_sees_capture_state else 0)
+    obstacle_net, obstacle = _init_pair(k_obstacle, config, config.obstacle_hidden, obstacle_dim, action_dim)
     return TD3State(
         actor_params=actor_params,
         actor_target=actor_params,
@@ -237,7 +245,8 @@ def target_values(
 
     y = {"capture": bellman(state.capture_net, state.capture.target, batch.next_obs_c, batch.reward_c)}
     if use_obstacle:
-        y["obstacle"] = bellman(state.obstacle_net, state.obstacle.target, batch.next_obs_o, batch.reward_o)
+        y["obstacle"] = bellman(state.obstacle_net, state.obstacle.target,
+                                obstacle_input(config, batch.next_obs_c, batch.next_obs_o), batch.reward_o)
     return y
 
 
@@ -303,19 +312,21 @@ def update(
     obstacle = state.obstacle
     if use_obstacle:
         obstacle, o_loss, o_q, o_finite = _critic_step(
-            state.obstacle_net, state.obstacle, batch.obs_o, batch.action, y["obstacle"], critic_opt, True
+            state.obstacle_net, state.obstacle, obstacle_input(config, batch.obs_c, batch.obs_o), batch.action,
+            y["obstacle"], critic_opt, True
         )
         finite = finite & o_finite
         metrics.update(obstacle_critic_loss=o_loss, obstacle_q=o_q)
 
     actor_obs = _actor_input(batch.obs_c, batch.obs_o, use_obstacle)
+    obstacle_obs = obstacle_input(config, batch.obs_c, batch.obs_o)
 
     def objective(actor_params):
         action = state.actor_net.apply(actor_params, actor_obs)
         q_c = apply_twin(state.capture_net, capture.params, batch.obs_c, action).min(axis=0)
         if not use_obstacle:
             return jnp.mean(q_c)
-        q_o = apply_twin(state.obstacle_net, obstacle.params, batch.obs_o, action).min(axis=0)
+        q_o = apply_twin(state.obstacle_net, obstacle.params, obstacle_obs, action).min(axis=0)
         return jnp.mean(config.alpha_c * q_c + config.alpha_o * q_o)
 
     def actor_step(_):

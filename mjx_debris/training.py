@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_debris import env as env_lib
-from mjx_debris import replay, sharding, td3
+from mjx_debris import planner, replay, sharding, td3
 from mjx_debris.config import Config
 from mjx_debris.model import Robot
 
@@ -44,6 +44,7 @@ class Task:
         self.mesh = sharding.make_mesh() if mesh is None else mesh
         self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
         self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
+        self.demonstrator = planner.detour(self.env) if task == 2 else None  # acts in train.task2_demo_epochs
         episodes = cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes  # per seed, all its envs
         self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))
         self.update_blocks = cfg.train.updates_per_epoch // cfg.td3.policy_delay  # learn_step calls per epoch
@@ -78,6 +79,11 @@ class Task:
         policy = td3.act(c.agent, c.env.obs_c, c.env.obs_o, k_act, cfg.td3.exploration_noise,
                          use_obstacle=self.task == 2)
         random = jax.random.uniform(k_rand, (num_envs, ACTION_DIM), minval=-1.0, maxval=1.0)
+        if self.task == 2 and cfg.train.task2_demo_epochs:
+            k_demo = jax.random.fold_in(k_rand, 1)  # (a split would change the default run's draws)
+            noise = cfg.td3.exploration_noise * jax.random.normal(k_demo, (num_envs, ACTION_DIM))
+            demo = jnp.clip(jax.vmap(self.demonstrator)(c.env) + noise, -1.0, 1.0)
+            policy = jnp.where(c.epoch < cfg.train.warmup_epochs + cfg.train.task2_demo_epochs, demo, policy)
         action = jnp.where(c.epoch < cfg.train.warmup_epochs, random, policy)
         s = jax.vmap(self.env.step)(c.env, action)
         transition = td3.Transition(

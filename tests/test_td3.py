@@ -211,6 +211,24 @@ def test_task2_actor_from_task1_acts_as_the_task1_policy(task1_run):
     assert not np.allclose(policy(fresh, jnp.concatenate([obs_c, obs_o], -1)), policy(task1, obs_c), atol=1e-3)
 
 
+@pytest.mark.parametrize("sees_c", [False, True])
+def test_obstacle_critics_see_s_c_only_when_asked(task1_run, sees_c):
+    """TD3Config.obstacle_sees_capture_state: Q_o's input is concat(s_c, s_o), so its targets y_o move with s'_c;
+    by default they do not (the target actor's last layer is zeroed, so a' does not move either). Either way a
+    task-2 update trains the obstacle pair."""
+    cfg = dataclasses.replace(CFG, obstacle_sees_capture_state=sees_c)
+    start = td3.new_task2_state(jax.random.PRNGKey(1), task1_run[0][-1], cfg, OBS_C, OBS_O, ACT)
+    start = start.replace(actor_target=with_out_layer(start.actor_target, np.zeros((16, ACT)), np.full(ACT, 0.3)))
+    kernel = start.obstacle.params["params"]["hidden_0"]["kernel"]
+    assert kernel.shape[-2] == (OBS_C if sees_c else 0) + OBS_O + ACT
+    batch = make_batch(3, OBS_O, discount=np.ones(N))
+    moved = batch.replace(next_obs_c=batch.next_obs_c + 1.0)
+    y = lambda b: np.asarray(targets(start, b, jax.random.PRNGKey(0), config=cfg, use_obstacle=True)["obstacle"])
+    assert np.abs(y(moved) - y(batch)).max() > 1e-4 if sees_c else np.array_equal(y(moved), y(batch))
+    after, metrics = update(start, batch, jax.random.PRNGKey(0), config=cfg, train_capture=False, use_obstacle=True)
+    assert float(metrics["skipped"]) == 0 and not same(after.obstacle.params, start.obstacle.params)
+
+
 @pytest.mark.parametrize(
     "field,value,line",
     [

@@ -1,0 +1,55 @@
+"""train.task2_demo_epochs: after the warmup, task 2's first epochs act with the detour planner (plus exploration
+noise), and the actor acts after them."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import jaxlie
+import numpy as np
+
+from mjx_debris import config, env as E, kinematics as K, model, planner, td3, training
+from mjx_debris import tasks as T
+
+S = config.SMOKE
+CFG = dataclasses.replace(
+    S, env=dataclasses.replace(S.env, episode_steps=5), td3=dataclasses.replace(S.td3, exploration_noise=0.0),
+    replay=dataclasses.replace(S.replay, capacity_per_env=20),
+    train=dataclasses.replace(S.train, seeds=1, num_envs=4, warmup_epochs=1, task2_demo_epochs=3))
+
+
+def test_demo_epochs_act_with_the_detour_planner_then_the_actor():
+    task = training.Task(CFG, model.load(CFG.model), 2)
+    task1_agent = td3.init(jax.random.PRNGKey(1), CFG.td3, E.OBS_C_SIZE, 0, training.ACTION_DIM, use_obstacle=False)
+    carry = task.init(jax.random.PRNGKey(2), task1_agent)
+    step = jax.jit(task.collect_step)
+    detour = jax.jit(jax.vmap(planner.detour(task.env)))
+    actor = td3.act(carry.agent, carry.env.obs_c, carry.env.obs_o, jax.random.PRNGKey(0), 0.0, use_obstacle=True)
+
+    def stored_action(epoch):
+        c, _ = step(carry.replace(epoch=jnp.asarray(epoch, jnp.int32)), None)
+        return np.asarray(c.buffer.data.action[int(carry.buffer.ptr), :])  # (num_envs, 6): this step's row
+
+    warm = stored_action(0)
+    assert np.all(np.abs(warm) <= 1) and not np.allclose(warm, np.asarray(actor))  # uniform random
+    planned = np.asarray(detour(carry.env))
+    assert np.abs(planned[:, :3]).max() > 0.1  # the planner moves the ee at these starts
+    for epoch in (1, 3):  # the demo epochs: warmup_epochs <= epoch < warmup_epochs + task2_demo_epochs
+        np.testing.assert_allclose(stored_action(epoch), planned, atol=1e-6)  # (two programs: rounding)
+    np.testing.assert_allclose(stored_action(4), np.asarray(actor), atol=1e-6)
+
+
+def test_detour_action_is_finite_and_leads_out_when_the_ee_is_inside_the_box():
+    """With the ee and arm points inside the box (box_distance's norm has no gradient at 0 there), the planner
+    still gives a finite action, and its linear part leads out of the box."""
+    env = E.make_env(model.load(CFG.model), CFG.env, CFG.controller, 2)
+    state = env.reset(jax.random.PRNGKey(4))
+    ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
+    rot = jaxlie.SO3(state.task.debris_quat).as_matrix()
+    inside = ee[:3, 3] - rot @ (0.5 * jnp.asarray(env.cfg.task.box_half_size) * jnp.array([1.0, 0.2, 0.1]))
+    state = state.replace(task=state.task.replace(debris_pos=inside))
+    assert float(T.box_distance(ee[:3, 3], inside, state.task.debris_quat, env.cfg.task.box_half_size)) < 0
+    action = np.asarray(jax.jit(planner.detour(env))(state))
+    assert np.all(np.isfinite(action))
+    world_velocity = np.asarray(ee[:3, :3]) @ action[:3]
+    assert world_velocity @ np.asarray(rot[:, 0]) > 0  # toward the nearest face, the box's +x one
