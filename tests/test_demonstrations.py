@@ -1,5 +1,6 @@
 """train.task2_demo_epochs: after the warmup, task 2's first epochs act with the detour planner (plus exploration
-noise), and the actor acts after them."""
+noise), and the actor acts after them. The planner stays finite inside the box, where it steers along the
+gradient of tasks.box_distance (checked against finite differences)."""
 
 import dataclasses
 
@@ -53,3 +54,20 @@ def test_detour_action_is_finite_and_leads_out_when_the_ee_is_inside_the_box():
     assert np.all(np.isfinite(action))
     world_velocity = np.asarray(ee[:3, :3]) @ action[:3]
     assert world_velocity @ np.asarray(rot[:, 0]) > 0  # toward the nearest face, the box's +x one
+
+
+def test_box_distance_gradient_matches_finite_differences_inside_and_outside():
+    """The planner steers along grad box_distance: against central differences at points inside the box, beside a
+    face and beyond a corner (away from the kinks), and of unit length."""
+    half = (0.15, 0.25, 0.1)
+    pos, quat = jnp.array([0.3, -0.1, 0.2]), jaxlie.SO3.from_rpy_radians(0.4, -0.3, 1.1).wxyz
+    rot = np.asarray(jaxlie.SO3(quat).as_matrix())
+    local = np.array([[0.1, 0.05, 0.02], [-0.03, -0.2, 0.01], [0.25, 0.1, -0.05], [0.3, 0.4, 0.2]])
+    points = jnp.asarray(np.asarray(pos) + local @ rot.T, jnp.float32)
+    f = lambda x: T.box_distance(x, pos, quat, half)  # noqa: E731
+    grads = np.asarray(jax.vmap(jax.grad(f))(points))
+    eps = 1e-3
+    fd = np.array([[(f(p + eps * e) - f(p - eps * e)) / (2 * eps) for e in np.eye(3)] for p in points])
+    np.testing.assert_allclose(grads, fd, atol=2e-3)
+    np.testing.assert_allclose(np.linalg.norm(grads, axis=1), 1.0, atol=1e-5)
+    assert float(f(points[0])) < 0 and float(f(points[1])) < 0 and float(f(points[3])) > 0
