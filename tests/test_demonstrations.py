@@ -22,7 +22,7 @@ CFG = dataclasses.replace(
 def test_demo_epochs_act_with_the_detour_planner_then_the_actor():
     task = training.Task(CFG, model.load(CFG.model), 2)
     task1_agent = td3.init(jax.random.PRNGKey(1), CFG.td3, E.OBS_C_SIZE, 0, training.ACTION_DIM, use_obstacle=False)
-    carry = task.init(jax.random.PRNGKey(2), task1_agent)
+    carry = jax.jit(task.init)(jax.random.PRNGKey(2), task1_agent)
     step = jax.jit(task.collect_step)
     detour = jax.jit(jax.vmap(planner.detour(task.env)))
     actor = td3.act(carry.agent, carry.env.obs_c, carry.env.obs_o, jax.random.PRNGKey(0), 0.0, use_obstacle=True)
@@ -44,7 +44,7 @@ def test_detour_action_is_finite_and_leads_out_when_the_ee_is_inside_the_box():
     """With the ee and arm points inside the box (box_distance's norm has no gradient at 0 there), the planner
     still gives a finite action, and its linear part leads out of the box."""
     env = E.make_env(model.load(CFG.model), CFG.env, CFG.controller, 2)
-    state = env.reset(jax.random.PRNGKey(4))
+    state = jax.jit(env.reset)(jax.random.PRNGKey(4))
     ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
     rot = jaxlie.SO3(state.task.debris_quat).as_matrix()
     inside = ee[:3, 3] - rot @ (0.5 * jnp.asarray(env.cfg.task.box_half_size) * jnp.array([1.0, 0.2, 0.1]))

@@ -77,12 +77,11 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_
 
 
 def test_ctrl_c_writes_a_checkpoint_and_prints_the_resume_command(tmp_path, cache_env):
-    """With a cache of its own, so that Ctrl-C comes while task 2 still compiles in its thread (CI saw that
-    teardown crash with SIGSEGV)."""
+    """With a task-2 reward constant of its own (k_o4), so that task 1 comes from the shared cache and Ctrl-C comes
+    while task 2 still compiles in its thread (CI saw that teardown crash with SIGSEGV)."""
     out = tmp_path / "c"
-    cold_cache = dict(cache_env, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"))
-    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--out", str(out)], cwd=ROOT,
-                            env=cold_cache, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--env.k-o4", "11", "--out", str(out)],
+                            cwd=ROOT, env=cache_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 600
     while time.time() < deadline and not ((out / "metrics.jsonl").exists() and (out / "metrics.jsonl").read_text()):
         time.sleep(0.05)
