@@ -49,6 +49,8 @@ class Task:
         self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))
         self.update_blocks = cfg.train.updates_per_epoch // cfg.td3.policy_delay  # learn_step calls per epoch
         self.epoch_fn = jax.jit(sharding.epoch(jax.vmap(self._epoch), self.mesh), donate_argnums=0)
+        # One jit for the seeds' init, so that abstract_seeds' trace is the one that init_seeds then compiles.
+        self.init_fn = jax.jit(lambda keys, agents: sharding.constrain(jax.vmap(self.init)(keys, agents), self.mesh))
 
     def _stored_obs_o(self, obs_o: jnp.ndarray) -> jnp.ndarray:
         return obs_o if self.task == 2 else jnp.zeros(obs_o.shape[:-1] + (0,), obs_o.dtype)
@@ -57,7 +59,7 @@ class Task:
         """A seed's state at the start of the task; `agent` is the task-1 agent when starting task 2."""
         k_agent, k_env, key = jax.random.split(key, 3)
         if self.task == 1:
-            agent = td3.init(k_agent, self.cfg.td3, env_lib.OBS_C_SIZE, 0, ACTION_DIM, use_obstacle=False)
+            agent = task1_agent(self.cfg, k_agent)
         else:
             agent = td3.new_task2_state(k_agent, agent, self.cfg.td3, env_lib.OBS_C_SIZE, self.obs_o_dim,
                                         ACTION_DIM)
@@ -149,16 +151,20 @@ class Task:
         return c.replace(epoch=c.epoch + 1), metrics
 
 
+def task1_agent(cfg: Config, key: jax.Array) -> td3.TD3State:
+    """A new task-1 agent: mu(s_c) and Q_c only."""
+    return td3.init(key, cfg.td3, env_lib.OBS_C_SIZE, 0, ACTION_DIM, use_obstacle=False)
+
+
 def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
     """The shapes and shardings of `init_seeds(task, key, agents)` without building it (for restoring a checkpoint
-    and compiling ahead of time); task 2 takes its agents' shapes from task 1's when `agents` is None."""
+    and compiling ahead of time); task 2 takes its agents' shapes from a new task-1 agent when `agents` is None."""
+    keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), task.cfg.train.seeds))
     if task.task == 2 and agents is None:
-        agents = abstract_seeds(Task(task.cfg, task.robot, 1, task.mesh)).agent
-    return sharding.abstract(jax.eval_shape(lambda: init_seeds(task, jax.random.PRNGKey(0), agents)), task.mesh)
+        agents = jax.eval_shape(jax.vmap(lambda k: task1_agent(task.cfg, k)), keys)
+    return sharding.abstract(jax.eval_shape(task.init_fn, keys, agents), task.mesh)
 
 
 def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:
     """The vmapped carry of all seeds (leading axis = seed), split over `task.mesh` (`sharding.carry_shardings`)."""
-    keys = jax.random.split(key, task.cfg.train.seeds)
-    init = jax.jit(lambda *args: sharding.constrain(jax.vmap(task.init)(*args), task.mesh))
-    return init(keys) if agents is None else init(keys, agents)
+    return task.init_fn(jax.random.split(key, task.cfg.train.seeds), agents)

@@ -13,6 +13,18 @@ import pytest  # noqa: E402
 from mjx_debris import model  # noqa: E402
 
 
+# Files by their time in the suite on the 2-core CPU, slowest first (`pytest --durations`); the rest follow in
+# collection order. With `--dist loadfile --no-loadscope-reorder`, each xdist worker takes the next file when it
+# is free, so starting with the longest ones leaves the two workers finishing together.
+SLOWEST_FILES_FIRST = ("test_run.py", "test_controller.py", "test_learning.py", "test_env.py", "test_sharding.py",
+                       "test_robustness.py", "test_demonstrations.py", "test_train_cli.py")
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(SLOWEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 @pytest.fixture(scope="session")
 def robot():
     return model.load()
