@@ -77,6 +77,12 @@ def abstract(like, mesh: Mesh):
                         carry_shardings(like, mesh))
 
 
+def replicated(like, mesh: Mesh):
+    """The shapes `like` with every leaf whole on each device of `mesh` (the agents' layout in a carry)."""
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=NamedSharding(mesh, PartitionSpec())),
+                        like)
+
+
 def epoch(fn, mesh: Mesh):
     """`fn` (carry of all seeds -> (carry, metrics)) with the carry split over `mesh` on entry and exit and the
     metrics replicated, so that every process can read them."""

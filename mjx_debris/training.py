@@ -161,7 +161,7 @@ def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
     and compiling ahead of time); task 2 takes its agents' shapes from a new task-1 agent when `agents` is None."""
     keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), task.cfg.train.seeds))
     if task.task == 2 and agents is None:
-        agents = jax.eval_shape(jax.vmap(lambda k: task1_agent(task.cfg, k)), keys)
+        agents = sharding.replicated(jax.eval_shape(jax.vmap(lambda k: task1_agent(task.cfg, k)), keys), task.mesh)
     return sharding.abstract(jax.eval_shape(task.init_fn, keys, agents), task.mesh)
 
 
