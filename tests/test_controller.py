@@ -33,7 +33,9 @@ def make_rollout(robot, cfg):
         return d, state, jax.tree.map(lambda x: x.reshape(-1), info)  # (PERIODS * SUBSTEPS,)
 
     compiled = jax.jit(jax.vmap(run))
-    return lambda *args: compiled(*committed(args))
+    rollout = lambda *args: compiled(*committed(args))  # noqa: E731
+    rollout.compiles = compiled._cache_size  # programs compiled so far
+    return rollout
 
 
 def committed(tree):
@@ -105,6 +107,7 @@ def test_internal_motion_bounded_over_20_s(robot, setup):
         peak = max(peak, float(jnp.abs(info["internal_motion"]).max()))
         assert np.all(np.isfinite(np.asarray(info["pose_error"])))
     assert peak < 0.5, peak  # rad/s, bound documented in README
+    assert rollout.compiles() == 1  # one program for data made by mjx.forward (call 1) and by mjx.step (calls 2-5)
 
 
 def test_singularity_field_keeps_manipulability_up(robot, setup):
@@ -123,21 +126,6 @@ def test_singularity_field_keeps_manipulability_up(robot, setup):
     assert lam_on.min() > 0.005, lam_on.min()  # floor documented in README
     assert np.median(lam_off.min(axis=1)) < 0.5 * np.median(lam_on.min(axis=1))
     assert np.asarray(info_on["field_active"]).any()
-
-
-def test_step_compiles_once_for_batch_256(robot):
-    cfg = C.ControllerConfig()
-    rng = np.random.default_rng(4)
-    phi = jnp.asarray(HOME + rng.uniform(-0.3, 0.3, (256, 7)), jnp.float32)
-    d = jax.vmap(lambda p: mjx.forward(robot.mjx, model.make_data(robot, phi=p)))(phi)
-    state, target = jax.vmap(lambda d: (C.init_state(robot, d), C.ee_pose(robot, d)))(d)
-    d, state, target = committed((d, state, target))
-    step = jax.jit(jax.vmap(lambda s, d, g: C.controlled_step(robot, cfg, s, d, g, jnp.zeros(6))))
-    for _ in range(4):  # data made by mjx.forward, then by mjx.step
-        d, state, info = step(state, d, target)
-    assert step._cache_size() == 1
-    assert np.all(np.isfinite(np.asarray(info["pose_error"])))
-    assert d.qpos.shape == (256, robot.mj.nq)
 
 
 def test_exp_map_target():
