@@ -309,17 +309,15 @@ def update(
         state.capture_net, state.capture, batch.obs_c, batch.action, y["capture"], critic_opt, train_capture
     )
     metrics = {"capture_critic_loss": c_loss, "capture_q": c_q}
-    obstacle = state.obstacle
+    obstacle, obstacle_obs = state.obstacle, obstacle_input(config, batch.obs_c, batch.obs_o)
     if use_obstacle:
         obstacle, o_loss, o_q, o_finite = _critic_step(
-            state.obstacle_net, state.obstacle, obstacle_input(config, batch.obs_c, batch.obs_o), batch.action,
-            y["obstacle"], critic_opt, True
+            state.obstacle_net, state.obstacle, obstacle_obs, batch.action, y["obstacle"], critic_opt, True
         )
         finite = finite & o_finite
         metrics.update(obstacle_critic_loss=o_loss, obstacle_q=o_q)
 
     actor_obs = _actor_input(batch.obs_c, batch.obs_o, use_obstacle)
-    obstacle_obs = obstacle_input(config, batch.obs_c, batch.obs_o)
 
     def objective(actor_params):
         action = state.actor_net.apply(actor_params, actor_obs)

@@ -21,7 +21,7 @@ CFG = dataclasses.replace(
 
 def test_demo_epochs_act_with_the_detour_planner_then_the_actor():
     task = training.Task(CFG, model.load(CFG.model), 2)
-    task1_agent = td3.init(jax.random.PRNGKey(1), CFG.td3, E.OBS_C_SIZE, 0, training.ACTION_DIM, use_obstacle=False)
+    task1_agent = training.task1_agent(CFG, jax.random.PRNGKey(1))
     carry = jax.jit(task.init)(jax.random.PRNGKey(2), task1_agent)
     step = jax.jit(task.collect_step)
     detour = jax.jit(jax.vmap(planner.detour(task.env)))
