@@ -20,7 +20,7 @@ import tyro
 from mjx_debris import config
 from mjx_debris.checkpoint import CheckpointError
 from mjx_debris.model import ModelError
-from mjx_debris.run import RunError, compiling, train
+from mjx_debris.run import RunError, compiling, train, validate
 
 
 def parse(argv):
@@ -54,6 +54,7 @@ def parse(argv):
 def main(argv=None):
     try:
         cfg, flat = parse(sys.argv[1:] if argv is None else argv)
+        validate(cfg)  # a bad config fails before the compilation cache is switched on
         mjx_debris.use_compilation_cache()
         summary = train(cfg, pathlib.Path(flat.out), resume=flat.resume, force=flat.force)
     except (RunError, ModelError, CheckpointError, ValueError) as e:

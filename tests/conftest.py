@@ -17,7 +17,7 @@ from mjx_debris import model  # noqa: E402
 # collection order. With `--dist loadfile --no-loadscope-reorder`, each xdist worker takes the next file when it
 # is free, so starting with the longest ones leaves the two workers finishing together.
 SLOWEST_FILES_FIRST = ("test_run.py", "test_controller.py", "test_learning.py", "test_env.py", "test_sharding.py",
-                       "test_robustness.py", "test_demonstrations.py", "test_train_cli.py")
+                       "test_robustness.py", "test_demonstrations.py")
 
 
 def pytest_collection_modifyitems(items):

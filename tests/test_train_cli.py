@@ -1,5 +1,11 @@
-"""train.py: every bad input fails before any compile with one clear line, and never touches existing files."""
+"""train.py: every bad input fails before any compile with one clear line, and never touches existing files.
 
+Inputs that fail in parsing or validation run through `train.main` in this process (a subprocess costs ~5 s of
+JAX and MuJoCo imports on 2 cores); those that get as far as loading the model or the output folder run
+`python train.py` itself.
+"""
+
+import importlib.util
 import pathlib
 import subprocess
 import sys
@@ -9,11 +15,23 @@ import pytest
 from mjx_debris import config
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
+train_script = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(train_script)
 
 
 def train(*args, cwd=ROOT):
     return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True,
                           text=True, timeout=120)
+
+
+def main_in_process(capsys, *args) -> tuple[int, str]:
+    """train.main's exit status (tyro's parse errors exit through SystemExit) and what it wrote to stderr."""
+    try:
+        code = train_script.main(list(args))
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args, message", [
@@ -34,28 +52,26 @@ def train(*args, cwd=ROOT):
     (["--controller.kd", "1", "1", "1", "1", "1", "1", "--controller.ki", "200", "200", "200", "200", "200", "200"],
      "PID stability condition"),
     (["--preset", "nonsense"], "unknown preset"),
-    (["--model.mjcf", "/nonexistent.xml"], "MJCF file not found"),
 ])
-def test_bad_config_is_one_clear_line(tmp_path, args, message):
+def test_bad_config_is_one_clear_line(tmp_path, capsys, args, message):
     out = tmp_path / "run"
-    r = train(*args, "--out", str(out))
-    assert r.returncode == 2, r.stderr
-    assert message in r.stderr, r.stderr
-    assert "Traceback" not in r.stderr
-    assert not out.exists()
+    code, err = main_in_process(capsys, *args, "--out", str(out))
+    assert code == 2, err
+    assert message in err, err
+    assert err.startswith("error: ") and not out.exists()
 
 
-def test_malformed_mjcf(tmp_path):
-    bad = tmp_path / "bad.xml"
-    bad.write_text("<mujoco>")
-    r = train("--model.mjcf", str(bad), "--out", str(tmp_path / "run"))
-    assert r.returncode == 2 and "not valid XML" in r.stderr and "Traceback" not in r.stderr
+def test_unknown_cli_field(tmp_path, capsys):
+    code, err = main_in_process(capsys, "--td3.gama", "0.9", "--out", str(tmp_path / "run"))
+    assert code == 2 and "gama" in err
 
 
-def test_unknown_cli_field(tmp_path):
-    r = train("--td3.gama", "0.9", "--out", str(tmp_path / "run"))
-    assert r.returncode == 2
-    assert "gama" in r.stderr and "Traceback" not in r.stderr
+@pytest.mark.parametrize("mjcf, message", [("missing.xml", "MJCF file not found"), ("bad.xml", "not valid XML")])
+def test_bad_mjcf_is_one_clear_line(tmp_path, mjcf, message):
+    (tmp_path / "bad.xml").write_text("<mujoco>")
+    r = train("--model.mjcf", str(tmp_path / mjcf), "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_refuses_to_overwrite_a_run(tmp_path):
