@@ -232,7 +232,9 @@ def target_values(
 ) -> dict[str, jnp.ndarray]:
     """Eqs. (24) and (40): y = r + gamma * discount * min_k Q'_k(s', clip(mu'(s') + clip(eps_2, -c, c), -1, 1)).
 
-    Returns {"capture": y_c} and, when use_obstacle, "obstacle": y_o (same a' for both pairs).
+    Returns {"capture": y_c} and, when use_obstacle, "obstacle": y_o (same a' for both pairs). y_o is capped at 0,
+    the bound that r_o <= 0 (eqs. 37-38) puts on Q_o: without it the obstacle pair diverged to positive values at
+    one update per collected transition (benchmarks/RESULTS.md, "Task 2 on a CPU analog").
     """
     eps = config.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
     eps = jnp.clip(eps, -config.target_noise_clip, config.target_noise_clip)
@@ -245,8 +247,9 @@ def target_values(
 
     y = {"capture": bellman(state.capture_net, state.capture.target, batch.next_obs_c, batch.reward_c)}
     if use_obstacle:
-        y["obstacle"] = bellman(state.obstacle_net, state.obstacle.target,
-                                obstacle_input(config, batch.next_obs_c, batch.next_obs_o), batch.reward_o)
+        y["obstacle"] = jnp.minimum(bellman(state.obstacle_net, state.obstacle.target,
+                                            obstacle_input(config, batch.next_obs_c, batch.next_obs_o),
+                                            batch.reward_o), 0.0)
     return y
 
 

@@ -73,12 +73,22 @@ def test_target_is_reward_plus_discounted_min_of_target_biases(task2_run):
     obs = state.obstacle.replace(target=with_out_layer(state.obstacle.target, np.zeros((2, 16, 1)), [[-0.2], [0.4]]))
     state = state.replace(capture=cap, obstacle=obs)
     batch = make_batch(7, OBS_O, discount=[0, 1] * (N // 2))
+    batch = batch.replace(reward_o=-jnp.abs(batch.reward_o))  # r_o <= 0, as eqs. (37)-(38) make it
     y = targets(state, batch, jax.random.PRNGKey(0), config=CFG, use_obstacle=True)
     d = np.array([0, 1] * (N // 2))
     np.testing.assert_allclose(y["capture"], np.asarray(batch.reward_c) + 0.99 * d * -0.7, rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(y["obstacle"], np.asarray(batch.reward_o) + 0.99 * d * -0.2, rtol=1e-6, atol=1e-6)
     # discount 0 rows: y = r exactly (terminal); discount 1 rows: r - 0.693
     np.testing.assert_array_equal(np.asarray(y["capture"])[::2], np.asarray(batch.reward_c)[::2])
+
+
+def test_obstacle_target_is_capped_at_zero(task2_run):
+    # Q'_ok = 3 and 5 everywhere, r_o = -1: y_o = -1 + 0.99 * 3 = 1.97 > 0 where s' continues, so capped at 0.
+    state = task2_run[0][0]
+    obs = state.obstacle.replace(target=with_out_layer(state.obstacle.target, np.zeros((2, 16, 1)), [[5.0], [3.0]]))
+    batch = make_batch(7, OBS_O, discount=[0, 1] * (N // 2)).replace(reward_o=-jnp.ones(N))
+    y = targets(state.replace(obstacle=obs), batch, jax.random.PRNGKey(0), config=CFG, use_obstacle=True)
+    np.testing.assert_array_equal(y["obstacle"], np.array([-1.0, 0.0] * (N // 2), np.float32))
 
 
 @pytest.mark.parametrize("noise,expected", [(0.0, {-0.4}), (1e4, {0.1, -0.5})])
