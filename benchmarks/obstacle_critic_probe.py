@@ -2,13 +2,13 @@
 
 Usage: python -m benchmarks.obstacle_critic_probe RUN_DIR [--step N] [--starts 256] [--seed-index 0] [--min-gap 1e-3]
 RUN_DIR is a train.py output; --step picks a task-2 checkpoint (default: the latest). For `--starts` fresh task-2
-starts it compares two actions of mjx_debris.planner (default settings): the straight line at the capture point
-and the detour planner's. The oracle is one agent step of the env: which of the two leaves the arm farther from
-the box (the obstacle distance of eq. (38)). It decides only where the two
-distances differ by at least --min-gap (default 1 mm): in about a quarter of the starts they agree to 0.1 mm, and
-float rounding alone flips those. Over the decided starts it reports how often min(Q_o1, Q_o2), min(Q_c1, Q_c2)
-and eq. (41)'s alpha_c Q_c + alpha_o Q_o prefer the action the oracle prefers; over all starts, the cosine of the
-actor's linear twist with each of the two. Prints a summary line and, last, one JSON line.
+starts it compares two actions of mjx_debris.planner (default settings): the straight line at the capture point and
+the detour planner's. The oracle is one agent step of the env: which of the two leaves the arm farther from the box
+(the obstacle distance of eq. (38)). It decides only where the two distances differ by at least --min-gap (default
+1 mm): in about a quarter of the starts they agree to 0.1 mm, and float rounding alone flips those. Over the decided
+starts it reports how often min(Q_o1, Q_o2), min(Q_c1, Q_c2) and eq. (41)'s alpha_c Q_c + alpha_o Q_o prefer the
+action the oracle prefers; over all starts, the cosine of the actor's linear twist with each of the two. Prints a
+summary line and, last, one JSON line.
 """
 
 import json
