@@ -1,7 +1,7 @@
 """Scripted baselines: steer the ee straight at the capture point, or round the debris box, one episode per env.
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
-       [--margin 0.12] [--link-push 2.0] [--preset paper]
+       [--margin 0.12] [--link-push 2.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
@@ -12,6 +12,7 @@ capture point; last, one JSON line.
 """
 
 import argparse
+import dataclasses
 import json
 
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
@@ -61,9 +62,17 @@ def main():
     p.add_argument("--link-push", type=float, default=planner.LINK_PUSH,
                    help="detour: push of the arm point nearest the box out of it, in units of the ee speed")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
+    p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                   help="task 2: replaces env.task.face_angle (rad)")
+    p.add_argument("--clearance", type=float, help="task 2: replaces env.task.clearance (m)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
+    geometry = {k: v for k, v in (("face_angle", a.face_angle and tuple(a.face_angle)), ("clearance", a.clearance))
+                if v is not None}
+    cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
+    if problems := cfg.problems():
+        p.error("; ".join(problems))
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, a.task)
     if a.policy == "detour" and a.task != 2:
         p.error("--policy detour needs --task 2 (task 1 has no box)")
@@ -77,6 +86,7 @@ def main():
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
+              "face_angle": cfg.env.task.face_angle, "clearance": cfg.env.task.clearance,
               "margin": a.margin if a.policy == "detour" else None,
               "link_push": a.link_push if a.policy == "detour" else None,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
