@@ -27,9 +27,18 @@ from mjx_debris import model
 from mjx_debris import planner
 
 
+def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
+    """Index i (0-based) of the link P_i -> P_i+1 of eq. (33) whose point is nearest a surface point T_k of eq. (32),
+    from s_o of eq. (31)."""
+    n = E.N_LINKS * env.cfg.n_l
+    link_pts, surf_pts = obs_o[3:3 + 3 * n].reshape(n, 3), obs_o[3 + 3 * n:].reshape(-1, 3)
+    return jnp.argmin(E.pairwise_distances(link_pts, surf_pts).min(axis=1)) // env.cfg.n_l
+
+
 def first_episodes(env: E.Env, act, keys, gamma: float):
-    """Per env, of its first episode: success, collided, length, closest distance, and the discounted returns
-    sum_t gamma^t r_c(t), sum_t gamma^t r_o(t) (what Q_c and Q_o of eqs. (24), (40) estimate at the start)."""
+    """Per env, of its first episode: success, collided, length, closest distance, the discounted returns
+    sum_t gamma^t r_c(t), sum_t gamma^t r_o(t) (what Q_c and Q_o of eqs. (24), (40) estimate at the start), and
+    the link nearest the box at its last step."""
 
     def one(key):
         def step(carry, _):
@@ -39,14 +48,14 @@ def first_episodes(env: E.Env, act, keys, gamma: float):
             closest = jnp.where(ended, closest, jnp.minimum(closest, state.metrics["distance"]))
             returns = jnp.where(ended, returns, returns + weight * jnp.stack([state.reward_c, state.reward_o]))
             record = (~ended & done, state.final["success"], state.terminated & ~state.final["success"],
-                      state.final["length"])
+                      state.final["length"], touching_link(env, state.final_obs_o))
             return (state, ended | done, closest, returns, weight * gamma), record
 
         start = (env.reset(key), jnp.array(False), jnp.array(jnp.inf), jnp.zeros(2), jnp.array(1.0))
-        (_, _, closest, returns, _), (first, success, collided, length) = jax.lax.scan(
+        (_, _, closest, returns, _), (first, success, collided, length, link) = jax.lax.scan(
             step, start, None, length=env.cfg.episode_steps)
         pick = lambda x: jnp.sum(jnp.where(first, x, 0))
-        return pick(success), pick(collided), pick(length), closest, returns[0], returns[1]
+        return pick(success), pick(collided), pick(length), closest, returns[0], returns[1], pick(link)
 
     return jax.jit(jax.vmap(one))(keys)
 
@@ -81,7 +90,7 @@ def main():
         policy = planner.straight_line(env, a.gain)
     else:
         policy = planner.detour(env, a.gain, a.margin, a.link_push)
-    success, collided, length, closest, return_c, return_o = map(
+    success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
@@ -91,6 +100,7 @@ def main():
               "link_push": a.link_push if a.policy == "detour" else None,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),
+              "collisions_by_link": np.bincount(link[collided], minlength=E.N_LINKS).tolist(),
               "discounted_returns": {name: {"episodes": int(m.sum()), "return_c": float(return_c[m].mean()),
                                             "return_o": float(return_o[m].mean())}
                                      for name, m in outcomes.items() if m.any()}}
@@ -98,6 +108,8 @@ def main():
           f"success {result['success_rate']:.3f}, debris collision {result['collision_rate']:.3f}, "
           f"median length {result['median_length']:.0f} steps, "
           f"median closest approach {result['median_closest_m']:.3f} m")
+    if a.task == 2:
+        print(f"  collisions by the link nearest the box, P_1 -> P_2 first: {result['collisions_by_link']}")
     for name, r in result["discounted_returns"].items():
         print(f"  {name} ({r['episodes']} episodes): mean discounted return r_c {r['return_c']:.1f}, "
               f"r_o {r['return_o']:.2f}")
