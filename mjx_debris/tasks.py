@@ -12,9 +12,10 @@ standoff of `capture_standoff` m in front of the centre of the box's +x face (a 
 ee can come within zeta of the point without its link points touching the box. The face normal n makes
 an angle beta in `face_angle` with the direction from the capture point back to the start ee, so the box
 lies partly across the straight line from the start ee to the point. `candidates` such placements are
-drawn and the first valid one is kept (valid: the segment start-ee -> point passes through the box, the
-arm's link points and the ee clear the box by `clearance`, the point is within `reach_radius` of the
-shoulder (joint 2), and the box stays out of the spacecraft base); `TaskState.blocked` says whether one was.
+drawn and the first valid one is kept (valid: the segment start-ee -> point passes through the box, unless
+`line_blocked` is off, the arm's link points and the ee clear the box by `clearance`, the point is within
+`reach_radius` of the shoulder (joint 2), and the box stays out of the spacecraft base); `TaskState.blocked`
+says whether one was.
 Poses are [wxyz] quaternions and world-frame positions throughout.
 """
 
@@ -55,6 +56,9 @@ class TaskConfig:
     reach_radius: float = 0.85  # task 2: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
     candidates: int = 128  # task 2: placements drawn per reset, the first valid is used
+    # task 2: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
+    # beside it (a weaker reading of the paper's "partially obscure the path")
+    line_blocked: bool = True
     # task 1: draw the capture frame's orientation uniformly on SO(3) instead of the identity, so that Q_c, frozen
     # in task 2, has seen theta_tar vary (s_c shows it only with EnvConfig.observe_capture_orientation). Off by
     # default: on the CPU analog it slowed task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
@@ -87,7 +91,7 @@ class TaskState:
     capture_quat: jnp.ndarray  # orientation of the capture frame, wxyz (4,)
     debris_pos: jnp.ndarray  # P_o, centre of the box (3,)
     debris_quat: jnp.ndarray  # box orientation g_o, wxyz (4,)
-    blocked: jnp.ndarray  # task 2: a valid placement with the box across the start line was found ()
+    blocked: jnp.ndarray  # task 2: a valid placement (module docstring) was found ()
 
 
 def surface_offsets(half_size, n_o: int) -> np.ndarray:
@@ -188,7 +192,7 @@ def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder:
     offsets = jnp.asarray(surface_offsets(cfg.box_half_size, 98))  # a denser grid for the base check
 
     def valid(point, centre, quat):
-        hits = segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size)
+        hits = segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size) | (not cfg.line_blocked)
         arm = jnp.concatenate([link_points, start_ee[None]])
         clear = box_distance(arm, centre, quat, cfg.box_half_size).min() > cfg.clearance
         reach = jnp.linalg.norm(point - shoulder) <= cfg.reach_radius

@@ -165,30 +165,49 @@ def test_segment_box_intersection_hand_cases():
     np.testing.assert_allclose(d, [-0.5, 1.0, np.sqrt(2.0)], atol=1e-6)
 
 
-def test_task2_box_lies_across_the_start_line(robot):
-    """Over 256 resets from HOME, the box crosses the segment start ee -> capture point in >= 98% (measured
-    100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff, and
-    the arm starts clear of the box."""
-    cfg = T.TaskConfig()
+def task2_starts_from_home(robot, cfg: T.TaskConfig):
+    """256 task-2 placements for the arm at HOME: the task states, the start ee, whether the box crosses the
+    segment start ee -> capture point, and the arm's clearance from the box."""
     frames = K.forward_kinematics(robot, jnp.zeros(robot.mj.nq).at[3].set(1.0).at[robot.idx.arm_qpos].set(
         jnp.asarray(E.HOME)))
     ee, shoulder = frames[-1, :3, 3], frames[1, :3, 3]
     links = E.link_points(frames[:, :3, 3], 3)
     s = jax.jit(jax.vmap(lambda k: T.init_task2(k, cfg, ee, shoulder, links, 0.5)))(
         jax.random.split(jax.random.key(7), 256))
-    blocked = np.asarray(s.blocked)
-    assert blocked.mean() >= 0.98, blocked.mean()
     hits = jax.vmap(lambda p, c, q: T.segment_hits_box(ee, p, c, q, cfg.box_half_size))(
         s.capture_pos, s.debris_pos, s.debris_quat)
-    assert np.all(np.asarray(hits)[blocked])
+    arm = jnp.concatenate([links, ee[None]])
+    clear = jax.vmap(lambda c, q: T.box_distance(arm, c, q, cfg.box_half_size).min())(s.debris_pos, s.debris_quat)
+    return s, ee, np.asarray(hits), np.asarray(clear)
+
+
+def test_task2_box_lies_across_the_start_line(robot):
+    """Over 256 resets from HOME, the box crosses the segment start ee -> capture point in >= 98% (measured
+    100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff, and
+    the arm starts clear of the box."""
+    cfg = T.TaskConfig()
+    s, ee, hits, clear = task2_starts_from_home(robot, cfg)
+    blocked = np.asarray(s.blocked)
+    assert blocked.mean() >= 0.98, blocked.mean()
+    assert np.all(hits[blocked])
     standoff = jax.vmap(lambda p, c, q: T.box_distance(p, c, q, cfg.box_half_size))(
         s.capture_pos, s.debris_pos, s.debris_quat)
     np.testing.assert_allclose(np.asarray(standoff), cfg.capture_standoff, atol=1e-5)
-    arm = jnp.concatenate([links, ee[None]])
-    clear = jax.vmap(lambda c, q: T.box_distance(arm, c, q, cfg.box_half_size).min())(s.debris_pos, s.debris_quat)
-    assert np.all(np.asarray(clear)[blocked] > cfg.clearance)
+    assert np.all(clear[blocked] > cfg.clearance)
     dist = np.linalg.norm(np.asarray(s.capture_pos - ee), axis=1)
     assert np.all((dist >= 0.4 - 1e-6) & (dist <= 0.55 + 1e-6))
+
+
+def test_task2_line_blocked_off_lets_the_box_lie_beside_the_line(robot):
+    """With env.task.line_blocked off the first placement that meets the other conditions is kept: at face
+    angles of 92-115 degrees most straight lines then miss the box (ad hoc over 128 env resets: 5% cross), while
+    the arm still starts clear of it."""
+    cfg = T.TaskConfig(face_angle=(1.6, 2.0), line_blocked=False)
+    s, _, hits, clear = task2_starts_from_home(robot, cfg)
+    valid = np.asarray(s.blocked)
+    assert valid.mean() >= 0.98, valid.mean()
+    assert 0.0 < hits[valid].mean() < 0.5, hits[valid].mean()
+    assert np.all(clear[valid] > cfg.clearance)
 
 
 def test_truncation_and_auto_reset_keep_final_obs(env1, started):
