@@ -80,8 +80,11 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
-    geometry = {k: v for k, v in (("face_angle", a.face_angle and tuple(a.face_angle)), ("clearance", a.clearance))
-                if v is not None} | ({"line_blocked": False} if a.box_beside_line else {})
+    geometry = {"line_blocked": False} if a.box_beside_line else {}
+    if a.face_angle:
+        geometry["face_angle"] = tuple(a.face_angle)
+    if a.clearance is not None:
+        geometry["clearance"] = a.clearance
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
     if problems := cfg.problems():
         p.error("; ".join(problems))
