@@ -17,16 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine as cosine, load_agent, probe_parser
 from mjx_debris import env as E
 from mjx_debris import model, networks, planner, td3
 
 REPORT_STEPS = (1, 2, 5, 10, 20, 40, 80)
-
-
-def cosine(u: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
-    """Cosine of the linear (first three) parts of two twists."""
-    return u[:3] @ v[:3] / jnp.maximum(jnp.linalg.norm(u[:3]) * jnp.linalg.norm(v[:3]), 1e-9)
 
 
 def rollouts(agent, env: E.Env, td3_cfg: td3.TD3Config, keys) -> dict:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine, load_agent, probe_parser
 from mjx_debris import env as E
 from mjx_debris import kinematics as K, model, networks, planner
 
@@ -30,7 +30,7 @@ def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
     def one(state):
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
         to_target = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
-        cosine = lambda a: a[:3] @ to_target / jnp.maximum(jnp.linalg.norm(a[:3]) * jnp.linalg.norm(to_target), 1e-9)
+        cosine = lambda a: linear_cosine(a, to_target)
         q = lambda obs, a: jnp.min(networks.apply_twin(agent.capture_net, agent.capture.params, obs, a), axis=0)
         best = actions[jnp.argmax(q(jnp.broadcast_to(state.obs_c, (len(actions), state.obs_c.size)), actions))]
         a_line = straight(state)

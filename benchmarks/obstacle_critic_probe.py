@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine as cosine, load_agent, probe_parser
 from mjx_debris import env as E
 from mjx_debris import model, networks, planner, td3
 
@@ -35,7 +35,6 @@ def probe(agent, env: E.Env, td3_cfg: td3.TD3Config, starts: int, min_gap: float
         clear = lambda a: env.step(state, a).metrics["obstacle_distance"]
         gap = clear(a_round) - clear(a_line)  # > 0: the detour is safer
         actor = agent.actor_net.apply(agent.actor_params, jnp.concatenate([state.obs_c, state.obs_o]))
-        cosine = lambda a, b: a[:3] @ b[:3] / jnp.maximum(jnp.linalg.norm(a[:3]) * jnp.linalg.norm(b[:3]), 1e-9)
         prefers_round = lambda value: value(a_round) > value(a_line)
         return (gap, prefers_round(q_o), prefers_round(q_c),
                 prefers_round(lambda a: td3_cfg.alpha_c * q_c(a) + td3_cfg.alpha_o * q_o(a)), cosine(actor, a_line),

@@ -1,9 +1,11 @@
-"""The command line and checkpoint loading shared by the critic probes (critic_transfer, obstacle_critic_probe)."""
+"""The command line, checkpoint loading and twist cosine shared by the critic probes (critic_transfer,
+obstacle_critic_probe, critic_gradient_probe)."""
 
 import argparse
 import pathlib
 
 import jax
+import jax.numpy as jnp
 
 from mjx_debris import evaluate
 
@@ -25,3 +27,8 @@ def load_agent(args: argparse.Namespace, task: int):
     if found != task:
         raise SystemExit(f"error: checkpoint {step} is of task {found}; pass --step of a task-{task} checkpoint")
     return cfg, step, jax.tree.map(lambda x: x[args.seed_index], agents)
+
+
+def linear_cosine(u: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
+    """Cosine of the linear (first three) parts of two twists (or of a twist and a 3-vector)."""
+    return u[:3] @ v[:3] / jnp.maximum(jnp.linalg.norm(u[:3]) * jnp.linalg.norm(v[:3]), 1e-9)
