@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine as cosine, load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
-from mjx_debris import model, networks, planner, td3
+from mjx_debris import model, planner, td3
 
 REPORT_STEPS = (1, 2, 5, 10, 20, 40, 80)
 
@@ -34,8 +34,8 @@ def rollouts(agent, env: E.Env, td3_cfg: td3.TD3Config, keys) -> dict:
             action = agent.actor_net.apply(agent.actor_params, jnp.concatenate([state.obs_c, state.obs_o]))
             line = straight(state)
             obs_o = td3.obstacle_input(td3_cfg, state.obs_c, state.obs_o)
-            q_c = lambda a: jnp.min(networks.apply_twin(agent.capture_net, agent.capture.params, state.obs_c, a))
-            q_o = lambda a: jnp.min(networks.apply_twin(agent.obstacle_net, agent.obstacle.params, obs_o, a))
+            q_c = lambda a: min_q(agent.capture_net, agent.capture.params, state.obs_c, a)
+            q_o = lambda a: min_q(agent.obstacle_net, agent.obstacle.params, obs_o, a)
             grad_c = td3_cfg.alpha_c * jax.grad(q_c)(action)
             grad_o = td3_cfg.alpha_o * jax.grad(q_o)(action)
             row = {"distance": state.metrics["distance"], "obstacle_distance": state.metrics["obstacle_distance"],

@@ -19,9 +19,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine, load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
-from mjx_debris import kinematics as K, model, networks, planner
+from mjx_debris import kinematics as K, model, planner
 
 
 def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
@@ -31,7 +31,7 @@ def probe(agent, env: E.Env, starts: int, actions: jnp.ndarray) -> dict:
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
         to_target = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
         cosine = lambda a: linear_cosine(a, to_target)
-        q = lambda obs, a: jnp.min(networks.apply_twin(agent.capture_net, agent.capture.params, obs, a), axis=0)
+        q = lambda obs, a: min_q(agent.capture_net, agent.capture.params, obs, a)
         best = actions[jnp.argmax(q(jnp.broadcast_to(state.obs_c, (len(actions), state.obs_c.size)), actions))]
         a_line = straight(state)
         return (cosine(best), cosine(agent.actor_net.apply(agent.actor_params, state.obs_c)),

@@ -18,9 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine as cosine, load_agent, probe_parser
+from benchmarks.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
-from mjx_debris import model, networks, planner, td3
+from mjx_debris import model, planner, td3
 
 
 def probe(agent, env: E.Env, td3_cfg: td3.TD3Config, starts: int, min_gap: float) -> dict:
@@ -28,10 +28,9 @@ def probe(agent, env: E.Env, td3_cfg: td3.TD3Config, starts: int, min_gap: float
 
     def one(state):
         a_line, a_round = straight(state), detour(state)
-        q = lambda net, params, obs, a: jnp.min(networks.apply_twin(net, params, obs, a), axis=0)
         obs_o = td3.obstacle_input(td3_cfg, state.obs_c, state.obs_o)
-        q_o = lambda a: q(agent.obstacle_net, agent.obstacle.params, obs_o, a)
-        q_c = lambda a: q(agent.capture_net, agent.capture.params, state.obs_c, a)
+        q_o = lambda a: min_q(agent.obstacle_net, agent.obstacle.params, obs_o, a)
+        q_c = lambda a: min_q(agent.capture_net, agent.capture.params, state.obs_c, a)
         clear = lambda a: env.step(state, a).metrics["obstacle_distance"]
         gap = clear(a_round) - clear(a_line)  # > 0: the detour is safer
         actor = agent.actor_net.apply(agent.actor_params, jnp.concatenate([state.obs_c, state.obs_o]))

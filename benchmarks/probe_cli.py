@@ -1,5 +1,5 @@
-"""The command line, checkpoint loading and twist cosine shared by the critic probes (critic_transfer,
-obstacle_critic_probe, critic_gradient_probe)."""
+"""The command line, checkpoint loading, twin-critic minimum and twist cosine shared by the critic probes
+(critic_transfer, obstacle_critic_probe, critic_gradient_probe)."""
 
 import argparse
 import pathlib
@@ -7,7 +7,7 @@ import pathlib
 import jax
 import jax.numpy as jnp
 
-from mjx_debris import evaluate
+from mjx_debris import evaluate, networks
 
 
 def probe_parser(doc: str) -> argparse.ArgumentParser:
@@ -32,3 +32,8 @@ def load_agent(args: argparse.Namespace, task: int):
 def linear_cosine(u: jnp.ndarray, v: jnp.ndarray) -> jnp.ndarray:
     """Cosine of the linear (first three) parts of two twists (or of a twist and a 3-vector)."""
     return u[:3] @ v[:3] / jnp.maximum(jnp.linalg.norm(u[:3]) * jnp.linalg.norm(v[:3]), 1e-9)
+
+
+def min_q(critic: networks.Critic, params, obs: jnp.ndarray, action: jnp.ndarray) -> jnp.ndarray:
+    """min(Q_1, Q_2) of a critic pair, the value eqs. (24), (40) and (41) use: shape of the batch."""
+    return networks.apply_twin(critic, params, obs, action).min(axis=0)
