@@ -191,13 +191,18 @@ class Env:
         bad = cfg.problems() + ctrl_cfg.problems() + ([] if task in (1, 2) else [f"env task={task}: must be 1 or 2"])
         if abs(self.substeps * timestep - cfg.control_period) > 1e-9:
             bad.append(f"env.control_period={cfg.control_period}: must be a multiple of the model timestep {timestep}")
-        if bad:
-            raise ValueError("; ".join(bad))
-        self.robot, self.cfg, self.ctrl_cfg, self.task = robot, cfg, ctrl_cfg, task
         self.home = jnp.asarray(HOME, jnp.float32)
         self.data0 = mjx.make_data(robot.mjx)
         home_frames = K.forward_kinematics(robot, self.data0.qpos.at[robot.idx.arm_qpos].set(self.home))
         self.center = home_frames[-1, :3, 3]  # task 1 workspace centre: the ee at HOME
+        self.shoulder = home_frames[1, :3, 3]  # joint 2, the centre of the reach ball (on joint 1's axis: any HOME)
+        centre_reach = float(jnp.linalg.norm(self.center - self.shoulder))
+        if not centre_reach < cfg.task.reach_radius:
+            bad.append(f"env.task.reach_radius={cfg.task.reach_radius}: must exceed the HOME ee's distance from the "
+                       f"shoulder, {centre_reach:.3f} m (task 1's points lie in both balls)")
+        if bad:
+            raise ValueError("; ".join(bad))
+        self.robot, self.cfg, self.ctrl_cfg, self.task = robot, cfg, ctrl_cfg, task
         self.reference = jaxlie.SO3.from_matrix(home_frames[-1, :3, :3])  # theta_ee = theta_tar = 0 here
         self.offsets = jnp.asarray(tasks.surface_offsets(cfg.task.box_half_size, cfg.task.n_o))
         base_geom = mujoco.mj_name2id(robot.mj, mujoco.mjtObj.mjOBJ_GEOM, "base_box")
@@ -237,7 +242,7 @@ class Env:
         phi = self.home + jax.random.uniform(k_phi, (7,), minval=-p, maxval=p)
         qpos = self.data0.qpos.at[self.robot.idx.arm_qpos].set(phi)
         if self.task == 1:
-            t = tasks.init_task1(k_task, self.cfg.task, self.center)
+            t = tasks.init_task1(k_task, self.cfg.task, self.center, self.shoulder)
         else:
             frames = K.forward_kinematics(self.robot, qpos)
             t = tasks.init_task2(k_task, self.cfg.task, frames[-1, :3, 3], frames[1, :3, 3],
@@ -282,7 +287,7 @@ class Env:
                                          self.substeps)
         t = state.task
         if self.task == 1:
-            t = tasks.advance_task1(k_walk, cfg.task, t, self.center, cfg.control_period)
+            t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.shoulder, cfg.control_period)
         d = self._write_mocap(d, t)
         obs_c, obs_o, (p_ee, link_pts, surf_pts) = self.observe(d, t)
         lam = jnp.min(info["manipulability"])

@@ -1,9 +1,12 @@
 """The two training tasks of Section V: where the capture point and the debris box are, and how they move.
 
-Task 1 (Section V.A): no obstacle. The capture point walks randomly at 0.02 m/s inside a ball around the
-ee position at the dexterous HOME configuration (the workspace centre): every agent step the direction of
-its velocity is perturbed by a Gaussian and renormalised, and where a step would leave the ball the
-velocity is mirrored about the ball's normal. The capture frame keeps the identity orientation (or, with
+Task 1 (Section V.A): no obstacle. The capture point walks randomly at 0.02 m/s inside the region the
+arm can reach of a ball around the ee position at the dexterous HOME configuration (the workspace centre):
+the workspace ball of `workspace_radius` intersected with the reach ball of `reach_radius` around the
+shoulder (joint 2), since "the capture point is always initialized within the manipulator workspace"
+(Section V). With the default 0.2 m workspace ball the reach ball contains it. Every agent step the
+direction of the velocity is perturbed by a Gaussian and renormalised, and where a step would leave either
+ball the velocity is mirrored about that ball's normal. The capture frame keeps the identity orientation (or, with
 `random_capture_orientation`, one drawn at the start; no reward depends on it). The debris box is parked far
 away (PARKED) and is ignored.
 
@@ -53,7 +56,7 @@ class TaskConfig:
     capture_standoff: float = 0.1  # task 2: capture point distance from the box face (m)
     capture_distance: tuple[float, float] = (0.4, 0.55)  # task 2: start ee -> capture point (m)
     face_angle: tuple[float, float] = (2.0, 2.8)  # task 2: beta, angle between face normal and point -> ee (rad)
-    reach_radius: float = 0.85  # task 2: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
+    reach_radius: float = 0.85  # both tasks: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
     candidates: int = 128  # task 2: placements drawn per reset, the first valid is used
     # task 2: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
@@ -139,15 +142,18 @@ def _random_unit(key: jax.Array) -> jnp.ndarray:
     return _unit(jax.random.normal(key, (3,)))
 
 
-def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray) -> TaskState:
-    """Task 1 start (Section V.A): capture point uniform in the workspace ball, velocity of speed 0.02 m/s in a random
-    direction, identity orientation (uniform on SO(3) with cfg.random_capture_orientation); debris parked."""
+def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray, shoulder: jnp.ndarray) -> TaskState:
+    """Task 1 start (Section V.A): capture point uniform in the workspace ball within reach of the shoulder (the
+    first of `cfg.candidates` uniform ball points that is; the centre if none is), velocity of speed 0.02 m/s in a
+    random direction, identity orientation (uniform on SO(3) with cfg.random_capture_orientation); debris parked."""
     k_dir, k_rad, k_vel = jax.random.split(key, 3)
     k_rot = jax.random.fold_in(key, 3)
-    radius = cfg.workspace_radius * jax.random.uniform(k_rad) ** (1.0 / 3.0)
+    radius = cfg.workspace_radius * jax.random.uniform(k_rad, (cfg.candidates, 1)) ** (1.0 / 3.0)
+    points = center + radius * jax.vmap(_random_unit)(jax.random.split(k_dir, cfg.candidates))
+    in_reach = jnp.linalg.norm(points - shoulder, axis=1) <= cfg.reach_radius
     identity = jnp.array([1.0, 0.0, 0.0, 0.0])
     return TaskState(
-        capture_pos=center + radius * _random_unit(k_dir),
+        capture_pos=jnp.where(in_reach.any(), points[jnp.argmax(in_reach)], center),
         capture_vel=cfg.capture_speed * _random_unit(k_vel),
         capture_quat=jaxlie.SO3.sample_uniform(k_rot).wxyz if cfg.random_capture_orientation else identity,
         debris_pos=jnp.asarray(PARKED, jnp.float32),
@@ -156,15 +162,21 @@ def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray) -> TaskStat
     )
 
 
-def advance_task1(key: jax.Array, cfg: TaskConfig, state: TaskState, center: jnp.ndarray, dt: float) -> TaskState:
-    """Task 1 random walk at 0.02 m/s (Section V.A) over one control period dt: turn the velocity
-    direction, mirror it at the workspace ball, move the point (speed stays capture_speed)."""
-    direction = _unit(_unit(state.capture_vel) + cfg.walk_turn * jax.random.normal(key, (3,)))
-    vel = cfg.capture_speed * direction
-    moved = state.capture_pos + vel * dt
+def _mirror_leaving(vel: jnp.ndarray, moved: jnp.ndarray, center: jnp.ndarray, radius: float) -> jnp.ndarray:
+    """vel mirrored about the normal of the ball (center, radius) where `moved` lies outside it and vel points out."""
     normal = _unit(moved - center)
-    leaving = (jnp.linalg.norm(moved - center) > cfg.workspace_radius) & (vel @ normal > 0)
-    vel = jnp.where(leaving, vel - 2.0 * (vel @ normal) * normal, vel)
+    leaving = (jnp.linalg.norm(moved - center) > radius) & (vel @ normal > 0)
+    return jnp.where(leaving, vel - 2.0 * (vel @ normal) * normal, vel)
+
+
+def advance_task1(key: jax.Array, cfg: TaskConfig, state: TaskState, center: jnp.ndarray, shoulder: jnp.ndarray,
+                  dt: float) -> TaskState:
+    """Task 1 random walk at 0.02 m/s (Section V.A) over one control period dt: turn the velocity
+    direction, mirror it at the workspace ball and at the reach ball, move the point (speed stays capture_speed)."""
+    direction = _unit(_unit(state.capture_vel) + cfg.walk_turn * jax.random.normal(key, (3,)))
+    vel = _mirror_leaving(cfg.capture_speed * direction, state.capture_pos + cfg.capture_speed * direction * dt,
+                          center, cfg.workspace_radius)
+    vel = _mirror_leaving(vel, state.capture_pos + vel * dt, shoulder, cfg.reach_radius)
     return state.replace(capture_pos=state.capture_pos + vel * dt, capture_vel=vel)
 
 

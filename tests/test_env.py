@@ -121,17 +121,22 @@ def test_reward_terms_hand_cases():
     assert float(r["r_o1"]) == 0.0 and float(r["r_o2"]) == 0.0  # task 1: no obstacle
 
 
-def test_task1_random_walk_keeps_speed_and_ball():
-    cfg = T.TaskConfig()
-    centre = jnp.array([0.6, 0.0, 0.9])
+def task1_walk(cfg: T.TaskConfig, centre, shoulder, key, steps: int = 3000):
+    """Positions and velocities of one task-1 capture point over `steps` agent steps of 0.1 s."""
 
     @jax.jit
     def walk(key):
-        s0 = T.init_task1(key, cfg, centre)
-        step = lambda s, k: (lambda s: (s, (s.capture_pos, s.capture_vel)))(T.advance_task1(k, cfg, s, centre, 0.1))
-        return jax.lax.scan(step, s0, jax.random.split(key, 3000))[1]
+        s0 = T.init_task1(key, cfg, centre, shoulder)
+        step = lambda s, k: (lambda s: (s, (s.capture_pos, s.capture_vel)))(
+            T.advance_task1(k, cfg, s, centre, shoulder, 0.1))
+        return jax.lax.scan(step, s0, jax.random.split(key, steps))[1]
 
-    pos, vel = (np.asarray(x) for x in walk(jax.random.key(3)))
+    return tuple(np.asarray(x) for x in walk(key))
+
+
+def test_task1_random_walk_keeps_speed_and_ball():
+    centre, shoulder = jnp.array([0.6, 0.0, 0.9]), jnp.array([0.0, 0.0, 0.86])
+    pos, vel = task1_walk(T.TaskConfig(), centre, shoulder, jax.random.key(3))
     np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
     radius = np.linalg.norm(pos - np.asarray(centre), axis=1)
     assert radius.max() <= 0.2 + 0.02 * 0.1 + 1e-6  # one step past the ball at most, then mirrored back
@@ -140,16 +145,35 @@ def test_task1_random_walk_keeps_speed_and_ball():
     assert 0.2 < cos.mean() < 0.95  # the direction is redrawn around the old one every step
 
 
+def test_task1_points_stay_within_reach_of_the_shoulder():
+    """A workspace ball reaching past the arm: starts and walks stay in the part within reach_radius of the
+    shoulder, and still fill it (they come close to both spheres)."""
+    cfg = T.TaskConfig(workspace_radius=0.5)
+    centre, shoulder = jnp.array([0.63, 0.0, 0.85]), jnp.array([0.0, 0.0, 0.86])
+    starts = jax.vmap(lambda k: T.init_task1(k, cfg, centre, shoulder).capture_pos)(
+        jax.random.split(jax.random.key(4), 2000))
+    from_shoulder = np.linalg.norm(np.asarray(starts - shoulder), axis=1)
+    from_centre = np.linalg.norm(np.asarray(starts - centre), axis=1)
+    assert from_shoulder.max() <= 0.85 + 1e-6 and from_centre.max() <= 0.5 + 1e-6
+    assert from_shoulder.max() > 0.84 and from_centre.max() > 0.48
+    walks = [task1_walk(cfg, centre, shoulder, jax.random.key(k), steps=20000) for k in range(4)]
+    pos, vel = (np.concatenate(x) for x in zip(*walks))
+    np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
+    from_shoulder = np.linalg.norm(pos - np.asarray(shoulder), axis=1)
+    assert from_shoulder.max() <= 0.85 + 2 * 0.02 * 0.1 + 1e-6  # mirrored back within a step or two
+    assert from_shoulder.max() > 0.84 and np.linalg.norm(pos - np.asarray(centre), axis=1).max() > 0.45
+
+
 def test_task1_random_capture_orientation_is_uniform_on_so3():
     """Haar measure oracle: the mean rotation matrix of uniform SO(3) samples is zero; by default it is identity."""
     keys = jax.random.split(jax.random.key(5), 4000)
     centre = jnp.array([0.6, 0.0, 0.9])
     random = T.TaskConfig(random_capture_orientation=True)
-    quats = np.asarray(jax.vmap(lambda k: T.init_task1(k, random, centre).capture_quat)(keys))
+    quats = np.asarray(jax.vmap(lambda k: T.init_task1(k, random, centre, centre).capture_quat)(keys))
     np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, rtol=1e-5)
     mean_rotation = np.asarray(jax.vmap(lambda q: jaxlie.SO3(q).as_matrix())(jnp.asarray(quats))).mean(axis=0)
     assert np.abs(mean_rotation).max() < 0.05  # each entry's standard error is ~0.009
-    fixed = T.init_task1(keys[0], T.TaskConfig(), centre).capture_quat
+    fixed = T.init_task1(keys[0], T.TaskConfig(), centre, centre).capture_quat
     np.testing.assert_array_equal(np.asarray(fixed), [1.0, 0.0, 0.0, 0.0])
 
 

@@ -198,9 +198,11 @@ def task2_placements(robot, task_cfg, n: int = 128):
 def test_far_targets_draw_capture_points_beyond_the_trained_range(robot):
     train_cfg, far_cfg = (evaluate.scenario_config(Config(), s).env.task for s in ("train", "far_targets"))
     centre = home_data(robot).site_xpos[robot.idx.ee_site]
+    shoulder = home_data(robot).xpos[robot.idx.link_bodies[1]]
     walk = {}
     for name, cfg in (("train", train_cfg), ("far", far_cfg)):
-        t = jax.vmap(lambda k, c=cfg: tasks.init_task1(k, c, jnp.asarray(centre, jnp.float32)))(
+        t = jax.vmap(lambda k, c=cfg: tasks.init_task1(k, c, jnp.asarray(centre, jnp.float32),
+                                                      jnp.asarray(shoulder, jnp.float32)))(
             jax.random.split(jax.random.PRNGKey(1), 256))
         walk[name] = np.linalg.norm(np.asarray(t.capture_pos) - centre, axis=1)
     assert walk["train"].max() <= 0.2 + 1e-6 and 0.2 < walk["far"].max() <= 0.3 + 1e-6  # task 1: ball radius x1.5
