@@ -9,7 +9,8 @@ Curriculum (GUIDE.md section 4):
           the actor is mu(s_c) and maximizes mean(min_k Q_ck), eqs. (25)-(26).
   task 2: `new_task2_state(...)`, `update(..., train_capture=False, use_obstacle=True)`;
           a fresh actor mu(s_c, s_o) maximizes eq. (41); the capture critics are frozen (no gradient step,
-          no target update) and a fresh obstacle pair learns from r_o.
+          no target update; `train_capture=True` with `TD3Config.capture_learns_in_task2`) and a fresh
+          obstacle pair learns from r_o.
 
 Observations: `Transition.obs_o` is always present. In task 1 it has size 0 (shape (..., 0)), so a task-1
 replay buffer spends no memory on it; the obstacle pair of a task-1 state then sees only the action and is
@@ -54,6 +55,9 @@ class TD3Config:
     task2_actor_from_task1: bool = False
     # the obstacle critics see concat(s_c, s_o) (joint angles and velocities, ee pose and twist) instead of s_o
     obstacle_sees_capture_state: bool = False
+    # the capture critics keep learning from r_c in task 2 instead of staying frozen as in Section V.B (they still
+    # see s_c only): then Q_c also learns the task-2 states, which task 1 never shows it
+    capture_learns_in_task2: bool = False
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""

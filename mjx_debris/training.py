@@ -121,7 +121,8 @@ class Task:
                 batch = replay.sample_uniform(c.buffer, k_sample, n)
             else:
                 batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
-            agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3, train_capture=self.task == 1,
+            agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3,
+                                        train_capture=self.task == 1 or self.cfg.td3.capture_learns_in_task2,
                                         use_obstacle=self.task == 2, update_actor=i == delay - 1)
             block.append(metrics)
         metrics = {k: jnp.mean(jnp.stack([m[k] for m in block])) for k in block[0]}

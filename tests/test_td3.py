@@ -148,6 +148,20 @@ def test_task2_freezes_capture_critics_and_trains_the_rest(task1_run, task2_run)
         assert all(np.isfinite(float(v)) for v in metrics[i - 1].values())
 
 
+def test_task2_capture_critics_learn_when_asked(task1_run):
+    """train_capture with use_obstacle (TD3Config.capture_learns_in_task2): the capture pair takes an Adam step on
+    every call and a soft target step (eq. 28, tau = 0.005) with the actor, next to the obstacle pair."""
+    start = td3.new_task2_state(jax.random.PRNGKey(1), task1_run[0][-1], CFG, OBS_C, OBS_O, ACT)
+    states, _ = _run(start, 3, OBS_O, dict(TASK2, train_capture=True), 200)
+    for i in range(1, 4):
+        prev, cur = states[i - 1], states[i]
+        assert not same(prev.capture.params, cur.capture.params)
+        assert same(prev.capture.target, cur.capture.target) != (i == 3)
+    for t_new, t_old, online in zip(leaves(states[3].capture.target), leaves(states[2].capture.target),
+                                    leaves(states[3].capture.params)):
+        np.testing.assert_allclose(t_new, 0.005 * online + 0.995 * t_old, rtol=1e-6, atol=1e-7)
+
+
 @pytest.mark.parametrize(
     "flags,field,obs_o_dim", [(TASK1, "reward_c", 0), (TASK1, "obs_c", 0), (TASK2, "reward_o", OBS_O),
                               (TASK2, "next_obs_o", OBS_O)]
