@@ -46,6 +46,9 @@ def test_config_problems(robot):
         E.make_env(robot, E.EnvConfig(control_period=0.0123), C.ControllerConfig(), task=1)
     with pytest.raises(ValueError, match="must be 1 or 2"):
         E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=3)
+    with pytest.raises(ValueError, match=r"env.task.reach_radius=0.5: must exceed the HOME ee's distance from the "
+                                         r"shoulder, 0.6\d\d m"):
+        E.make_env(robot, E.EnvConfig(task=T.TaskConfig(reach_radius=0.5)), C.ControllerConfig(), task=1)
 
 
 def test_observation_sizes_and_layout(env1, started):
