@@ -58,7 +58,7 @@ class TaskConfig:
     face_angle: tuple[float, float] = (2.0, 2.8)  # task 2: beta, angle between face normal and point -> ee (rad)
     reach_radius: float = 0.85  # both tasks: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
-    candidates: int = 128  # task 2: placements drawn per reset, the first valid is used
+    candidates: int = 128  # task-2 placements (task 1: start points) drawn per reset, the first valid is used
     # task 2: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
     # beside it (a weaker reading of the paper's "partially obscure the path")
     line_blocked: bool = True
