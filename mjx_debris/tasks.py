@@ -162,8 +162,9 @@ def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray, shoulder: j
     )
 
 
-def _mirror_leaving(vel: jnp.ndarray, moved: jnp.ndarray, center: jnp.ndarray, radius: float) -> jnp.ndarray:
-    """vel mirrored about the normal of the ball (center, radius) where `moved` lies outside it and vel points out."""
+def _mirror_leaving(vel: jnp.ndarray, pos: jnp.ndarray, dt: float, center: jnp.ndarray, radius: float) -> jnp.ndarray:
+    """vel mirrored about the normal of the ball (center, radius) where the step pos + vel dt leaves it."""
+    moved = pos + vel * dt
     normal = _unit(moved - center)
     leaving = (jnp.linalg.norm(moved - center) > radius) & (vel @ normal > 0)
     return jnp.where(leaving, vel - 2.0 * (vel @ normal) * normal, vel)
@@ -174,9 +175,8 @@ def advance_task1(key: jax.Array, cfg: TaskConfig, state: TaskState, center: jnp
     """Task 1 random walk at 0.02 m/s (Section V.A) over one control period dt: turn the velocity
     direction, mirror it at the workspace ball and at the reach ball, move the point (speed stays capture_speed)."""
     direction = _unit(_unit(state.capture_vel) + cfg.walk_turn * jax.random.normal(key, (3,)))
-    vel = _mirror_leaving(cfg.capture_speed * direction, state.capture_pos + cfg.capture_speed * direction * dt,
-                          center, cfg.workspace_radius)
-    vel = _mirror_leaving(vel, state.capture_pos + vel * dt, shoulder, cfg.reach_radius)
+    vel = _mirror_leaving(cfg.capture_speed * direction, state.capture_pos, dt, center, cfg.workspace_radius)
+    vel = _mirror_leaving(vel, state.capture_pos, dt, shoulder, cfg.reach_radius)
     return state.replace(capture_pos=state.capture_pos + vel * dt, capture_vel=vel)
 
 

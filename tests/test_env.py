@@ -124,22 +124,22 @@ def test_reward_terms_hand_cases():
     assert float(r["r_o1"]) == 0.0 and float(r["r_o2"]) == 0.0  # task 1: no obstacle
 
 
-def task1_walk(cfg: T.TaskConfig, centre, shoulder, key, steps: int = 3000):
-    """Positions and velocities of one task-1 capture point over `steps` agent steps of 0.1 s."""
+def task1_walk(cfg: T.TaskConfig, centre, shoulder, keys, steps: int = 3000):
+    """Positions and velocities of task-1 capture points, one per key, over `steps` agent steps of 0.1 s, flattened
+    to (len(keys) * steps, 3)."""
 
-    @jax.jit
     def walk(key):
         s0 = T.init_task1(key, cfg, centre, shoulder)
         step = lambda s, k: (lambda s: (s, (s.capture_pos, s.capture_vel)))(
             T.advance_task1(k, cfg, s, centre, shoulder, 0.1))
         return jax.lax.scan(step, s0, jax.random.split(key, steps))[1]
 
-    return tuple(np.asarray(x) for x in walk(key))
+    return tuple(np.asarray(x).reshape(-1, 3) for x in jax.jit(jax.vmap(walk))(keys))
 
 
 def test_task1_random_walk_keeps_speed_and_ball():
     centre, shoulder = jnp.array([0.6, 0.0, 0.9]), jnp.array([0.0, 0.0, 0.86])
-    pos, vel = task1_walk(T.TaskConfig(), centre, shoulder, jax.random.key(3))
+    pos, vel = task1_walk(T.TaskConfig(), centre, shoulder, jax.random.key(3)[None])
     np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
     radius = np.linalg.norm(pos - np.asarray(centre), axis=1)
     assert radius.max() <= 0.2 + 0.02 * 0.1 + 1e-6  # one step past the ball at most, then mirrored back
@@ -159,8 +159,7 @@ def test_task1_points_stay_within_reach_of_the_shoulder():
     from_centre = np.linalg.norm(np.asarray(starts - centre), axis=1)
     assert from_shoulder.max() <= 0.85 + 1e-6 and from_centre.max() <= 0.5 + 1e-6
     assert from_shoulder.max() > 0.84 and from_centre.max() > 0.48
-    walks = [task1_walk(cfg, centre, shoulder, jax.random.key(k), steps=20000) for k in range(4)]
-    pos, vel = (np.concatenate(x) for x in zip(*walks))
+    pos, vel = task1_walk(cfg, centre, shoulder, jax.vmap(jax.random.key)(jnp.arange(4)), steps=20000)
     np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
     from_shoulder = np.linalg.norm(pos - np.asarray(shoulder), axis=1)
     assert from_shoulder.max() <= 0.85 + 2 * 0.02 * 0.1 + 1e-6  # mirrored back within a step or two
