@@ -2,7 +2,7 @@
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
        [--margin 0.12] [--link-push 2.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
-       [--capture-distance LOW HIGH] [--box-beside-line] [--workspace-radius M]
+       [--capture-distance LOW HIGH] [--box-beside-line] [--workspace-radius M] [--scene-seed N]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
@@ -80,6 +80,7 @@ def main():
     p.add_argument("--box-beside-line", action="store_true",
                    help="task 2: env.task.line_blocked off (the box need not cross the straight line)")
     p.add_argument("--workspace-radius", type=float, help="task 1: replaces env.task.workspace_radius (m)")
+    p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
@@ -92,6 +93,8 @@ def main():
         geometry["capture_distance"] = tuple(a.capture_distance)
     if a.workspace_radius is not None:
         geometry["workspace_radius"] = a.workspace_radius
+    if a.scene_seed is not None:
+        geometry["scene_seed"] = a.scene_seed
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
     if problems := cfg.problems():
         p.error("; ".join(problems))
@@ -110,7 +113,7 @@ def main():
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
               "face_angle": cfg.env.task.face_angle, "clearance": cfg.env.task.clearance,
               "line_blocked": cfg.env.task.line_blocked, "capture_distance": cfg.env.task.capture_distance,
-              "workspace_radius": cfg.env.task.workspace_radius,
+              "workspace_radius": cfg.env.task.workspace_radius, "scene_seed": cfg.env.task.scene_seed,
               "margin": a.margin if a.policy == "detour" else None,
               "link_push": a.link_push if a.policy == "detour" else None,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),

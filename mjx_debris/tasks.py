@@ -18,7 +18,8 @@ lies partly across the straight line from the start ee to the point. `candidates
 drawn and the first valid one is kept (valid: the segment start-ee -> point passes through the box, unless
 `line_blocked` is off, the arm's link points and the ee clear the box by `clearance`, the point is within
 `reach_radius` of the shoulder (joint 2), and the box stays out of the spacecraft base); `TaskState.blocked`
-says whether one was.
+says whether one was. With `scene_seed` >= 0 every episode draws its candidates from that one seed, so the
+scene stays the same relative to the start ee (one reading of the paper's single task-2 environment, Fig. 3).
 Poses are [wxyz] quaternions and world-frame positions throughout.
 """
 
@@ -66,6 +67,9 @@ class TaskConfig:
     # in task 2, has seen theta_tar vary (s_c shows it only with EnvConfig.observe_capture_orientation). Off by
     # default: on the CPU analog it slowed task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
     random_capture_orientation: bool = False
+    # task 2: >= 0 draws every episode's placement from this one seed, so the box and point keep their place
+    # relative to the start ee (which still varies with EnvConfig.start_perturbation); -1 draws a new scene each episode
+    scene_seed: int = -1
 
     def problems(self) -> list[str]:
         out = []
@@ -84,6 +88,8 @@ class TaskConfig:
                 out.append(f"env.task.{name}={lo_hi}: must be (low, high) with 0 < low <= high")
         if not self.candidates >= 1:
             out.append(f"env.task.candidates={self.candidates}: must be >= 1")
+        if not self.scene_seed >= -1:
+            out.append(f"env.task.scene_seed={self.scene_seed}: must be -1 (a new scene each episode) or a seed >= 0")
         return out
 
 
@@ -199,7 +205,10 @@ def _placement(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray):
 def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder: jnp.ndarray,
                link_points: jnp.ndarray, base_half: float) -> TaskState:
     """Task 2 start (Section V.B): static capture point on the rotated box that lies across the line from
-    the start ee; the first valid of `cfg.candidates` placements (module docstring)."""
+    the start ee; the first valid of `cfg.candidates` placements (module docstring), drawn from `key`, or from
+    `cfg.scene_seed` when that is >= 0."""
+    if cfg.scene_seed >= 0:
+        key = jax.random.PRNGKey(cfg.scene_seed)
     points, centres, quats = jax.vmap(lambda k: _placement(k, cfg, start_ee))(jax.random.split(key, cfg.candidates))
     offsets = jnp.asarray(surface_offsets(cfg.box_half_size, 98))  # a denser grid for the base check
 

@@ -34,12 +34,13 @@ def started(env1):
 
 def test_config_problems(robot):
     assert E.EnvConfig().problems() == []
-    bad = E.EnvConfig(k_o5=-1.0, zeta=0.0, n_l=1, k_c1=-2.0, task=T.TaskConfig(n_o=27)).problems()
+    bad = E.EnvConfig(k_o5=-1.0, zeta=0.0, n_l=1, k_c1=-2.0, task=T.TaskConfig(n_o=27, scene_seed=-2)).problems()
     assert "env.k_o5=-1.0: must be > 0" in bad
     assert "env.zeta=0.0: must be > 0" in bad
     assert "env.n_l=1: must be >= 2" in bad
     assert "env.k_c1=-2.0: must be >= 0" in bad
-    assert any(m.startswith("env.task.n_o=27") for m in bad) and len(bad) == 5
+    assert "env.task.scene_seed=-2: must be -1 (a new scene each episode) or a seed >= 0" in bad
+    assert any(m.startswith("env.task.n_o=27") for m in bad) and len(bad) == 6
     with pytest.raises(ValueError, match="env.k_o5=-1.0"):
         E.make_env(robot, E.EnvConfig(k_o5=-1.0), C.ControllerConfig(), task=1)
     with pytest.raises(ValueError, match="multiple of the model timestep 0.005"):
@@ -234,6 +235,17 @@ def test_task2_line_blocked_off_lets_the_box_lie_beside_the_line(robot):
     assert valid.mean() >= 0.98, valid.mean()
     assert 0.0 < hits[valid].mean() < 0.5, hits[valid].mean()
     assert np.all(clear[valid] > cfg.clearance)
+
+
+def test_task2_scene_seed_keeps_one_scene(robot):
+    """With env.task.scene_seed set, all 256 resets from HOME get the same valid placement, and another seed a
+    different one."""
+    scenes = [task2_starts_from_home(robot, T.TaskConfig(scene_seed=seed))[0] for seed in (0, 1)]
+    for s in scenes:
+        assert np.all(np.asarray(s.blocked))
+        for field in (s.capture_pos, s.debris_pos, s.debris_quat):
+            np.testing.assert_array_equal(np.asarray(field), np.asarray(field[:1]).repeat(256, axis=0))
+    assert np.linalg.norm(np.asarray(scenes[0].capture_pos[0] - scenes[1].capture_pos[0])) > 0.05
 
 
 def test_truncation_and_auto_reset_keep_final_obs(env1, started):
