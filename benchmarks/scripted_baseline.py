@@ -28,6 +28,10 @@ from mjx_debris import model
 from mjx_debris import planner
 
 
+# the env.task fields the flags of the same names replace (--box-beside-line turns off line_blocked)
+GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "workspace_radius", "scene_seed")
+
+
 def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
     """Index i (0-based) of the link P_i -> P_i+1 of eq. (33) whose point is nearest a surface point T_k of eq. (32),
     from s_o of eq. (31)."""
@@ -85,16 +89,9 @@ def main():
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
     geometry = {"line_blocked": False} if a.box_beside_line else {}
-    if a.face_angle:
-        geometry["face_angle"] = tuple(a.face_angle)
-    if a.clearance is not None:
-        geometry["clearance"] = a.clearance
-    if a.capture_distance:
-        geometry["capture_distance"] = tuple(a.capture_distance)
-    if a.workspace_radius is not None:
-        geometry["workspace_radius"] = a.workspace_radius
-    if a.scene_seed is not None:
-        geometry["scene_seed"] = a.scene_seed
+    for name in GEOMETRY_FLAGS:
+        if (value := getattr(a, name)) is not None:
+            geometry[name] = tuple(value) if isinstance(value, list) else value
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
     if problems := cfg.problems():
         p.error("; ".join(problems))
@@ -111,9 +108,7 @@ def main():
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
-              "face_angle": cfg.env.task.face_angle, "clearance": cfg.env.task.clearance,
-              "line_blocked": cfg.env.task.line_blocked, "capture_distance": cfg.env.task.capture_distance,
-              "workspace_radius": cfg.env.task.workspace_radius, "scene_seed": cfg.env.task.scene_seed,
+              **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked",)},
               "margin": a.margin if a.policy == "detour" else None,
               "link_push": a.link_push if a.policy == "detour" else None,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
