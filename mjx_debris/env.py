@@ -161,6 +161,12 @@ def reward_terms(cfg: EnvConfig, p_ee: jnp.ndarray, p_tar: jnp.ndarray, lam: jnp
     return r
 
 
+def obstacle_return_floor(cfg: EnvConfig, gamma: float) -> float:
+    """The lowest discounted return of r_o, eqs. (37)-(38): r_o1 >= -k_o1 at every step (time-outs bootstrap, so
+    the sum runs on) and r_o2 = -k_o4 at most once (a collision ends the episode)."""
+    return -(cfg.k_o1 / (1.0 - gamma) + cfg.k_o4)
+
+
 def episode_end(cfg: EnvConfig, task: int, finite, dist, obstacle_dist, self_dist):
     """Termination of Section V (module docstring): returns (terminated, captured, self_collision).
 

@@ -232,13 +232,15 @@ def new_task2_state(
 
 
 def target_values(
-    state: TD3State, batch: Transition, key: jax.Array, config: TD3Config, *, use_obstacle: bool
+    state: TD3State, batch: Transition, key: jax.Array, config: TD3Config, *, use_obstacle: bool,
+    obstacle_floor: float = -jnp.inf,
 ) -> dict[str, jnp.ndarray]:
     """Eqs. (24) and (40): y = r + gamma * discount * min_k Q'_k(s', clip(mu'(s') + clip(eps_2, -c, c), -1, 1)).
 
-    Returns {"capture": y_c} and, when use_obstacle, "obstacle": y_o (same a' for both pairs). y_o is capped at 0,
-    the bound that r_o <= 0 (eqs. 37-38) puts on Q_o: without it the obstacle pair diverged to positive values at
-    one update per collected transition (benchmarks/RESULTS.md, "Task 2 on a CPU analog").
+    Returns {"capture": y_c} and, when use_obstacle, "obstacle": y_o (same a' for both pairs). y_o is kept in
+    [obstacle_floor, 0], the bounds that r_o puts on Q_o (r_o <= 0; `env.obstacle_return_floor`): without
+    the cap at 0 the obstacle pair diverged to positive values at one update per collected transition, without the
+    floor to -8,683 where returns end near -200 (benchmarks/RESULTS.md, "Task 2 on a CPU analog").
     """
     eps = config.target_noise * jax.random.normal(key, batch.action.shape, batch.action.dtype)
     eps = jnp.clip(eps, -config.target_noise_clip, config.target_noise_clip)
@@ -251,9 +253,9 @@ def target_values(
 
     y = {"capture": bellman(state.capture_net, state.capture.target, batch.next_obs_c, batch.reward_c)}
     if use_obstacle:
-        y["obstacle"] = jnp.minimum(bellman(state.obstacle_net, state.obstacle.target,
-                                            obstacle_input(config, batch.next_obs_c, batch.next_obs_o),
-                                            batch.reward_o), 0.0)
+        y["obstacle"] = jnp.clip(bellman(state.obstacle_net, state.obstacle.target,
+                                         obstacle_input(config, batch.next_obs_c, batch.next_obs_o),
+                                         batch.reward_o), obstacle_floor, 0.0)
     return y
 
 
@@ -292,12 +294,14 @@ def update(
     train_capture: bool,
     use_obstacle: bool,
     update_actor: bool | None = None,
+    obstacle_floor: float = -jnp.inf,
 ) -> tuple[TD3State, dict[str, jnp.ndarray]]:
     """One TD3 gradient step: critics by eqs. (23)-(24) / (39)-(40); every policy_delay-th call the actor by
     eq. (41) (eqs. (25)-(26) without the obstacle pair) and soft targets by eqs. (27)-(28).
 
     Static flags: train_capture steps the capture pair (task 1); use_obstacle feeds s_o to the actor and
-    trains the obstacle pair on r_o (task 2). An untrained pair is bit-identical afterwards, targets included.
+    trains the obstacle pair on r_o (task 2), its targets kept above obstacle_floor (`target_values`). An
+    untrained pair is bit-identical afterwards, targets included.
     The actor and targets update on calls number policy_delay, 2 * policy_delay, ... (1-based), decided by
     `lax.cond` on the step counter; a caller that knows the phase passes update_actor=True/False instead
     (static: under vmap a cond would run both branches). If any loss, objective or gradient is non-finite,
@@ -310,7 +314,7 @@ def update(
     """
     critic_opt = _optimizer(config.critic_lr, config.max_grad_norm)
     actor_opt = _optimizer(config.actor_lr, config.max_grad_norm)
-    y = target_values(state, batch, key, config, use_obstacle=use_obstacle)
+    y = target_values(state, batch, key, config, use_obstacle=use_obstacle, obstacle_floor=obstacle_floor)
 
     capture, c_loss, c_q, finite = _critic_step(
         state.capture_net, state.capture, batch.obs_c, batch.action, y["capture"], critic_opt, train_capture

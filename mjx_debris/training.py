@@ -114,6 +114,7 @@ class Task:
         eq. 42 in task 2): critic-only updates, then one that also steps the actor and the targets. The phase
         is static, so no branch of both kinds runs under the seed vmap."""
         delay, n = self.cfg.td3.policy_delay, self.cfg.train.batch_size
+        floor = env_lib.obstacle_return_floor(self.cfg.env, self.cfg.td3.gamma)
         key, agent, block = c.key, c.agent, []
         for i in range(delay):
             key, k_sample, k_update = jax.random.split(key, 3)
@@ -123,7 +124,8 @@ class Task:
                 batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
             agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3,
                                         train_capture=self.task == 1 or self.cfg.td3.capture_learns_in_task2,
-                                        use_obstacle=self.task == 2, update_actor=i == delay - 1)
+                                        use_obstacle=self.task == 2, update_actor=i == delay - 1,
+                                        obstacle_floor=floor)
             block.append(metrics)
         metrics = {k: jnp.mean(jnp.stack([m[k] for m in block])) for k in block[0]}
         metrics |= {"actor_objective": block[-1]["actor_objective"],

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from mjx_debris import env as E
 from mjx_debris import td3
 
 OBS_C, OBS_O, ACT, N = 38, 9, 6, 16
@@ -82,13 +83,19 @@ def test_target_is_reward_plus_discounted_min_of_target_biases(task2_run):
     np.testing.assert_array_equal(np.asarray(y["capture"])[::2], np.asarray(batch.reward_c)[::2])
 
 
-def test_obstacle_target_is_capped_at_zero(task2_run):
+def test_obstacle_target_stays_between_the_lowest_return_and_zero(task2_run):
     # Q'_ok = 3 and 5 everywhere, r_o = -1: y_o = -1 + 0.99 * 3 = 1.97 > 0 where s' continues, so capped at 0.
     state = task2_run[0][0]
     obs = state.obstacle.replace(target=with_out_layer(state.obstacle.target, np.zeros((2, 16, 1)), [[5.0], [3.0]]))
     batch = make_batch(7, OBS_O, discount=[0, 1] * (N // 2)).replace(reward_o=-jnp.ones(N))
     y = targets(state.replace(obstacle=obs), batch, jax.random.PRNGKey(0), config=CFG, use_obstacle=True)
     np.testing.assert_array_equal(y["obstacle"], np.array([-1.0, 0.0] * (N // 2), np.float32))
+    # Q'_ok = -1e4: y_o = -1 - 9,900 where s' continues, below the lowest return of the default r_o, so floored.
+    floor = E.obstacle_return_floor(E.EnvConfig(), CFG.gamma)  # -(1 / 0.01 + 10)
+    obs = state.obstacle.replace(target=with_out_layer(state.obstacle.target, np.zeros((2, 16, 1)), [[-1e4], [-1e4]]))
+    y = targets(state.replace(obstacle=obs), batch, jax.random.PRNGKey(0), config=CFG, use_obstacle=True,
+                obstacle_floor=floor)
+    np.testing.assert_allclose(y["obstacle"], np.array([-1.0, -110.0] * (N // 2), np.float32), rtol=1e-6)
 
 
 @pytest.mark.parametrize("noise,expected", [(0.0, {-0.4}), (1e4, {0.1, -0.5})])
