@@ -71,16 +71,18 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
 
 
 def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array, steps: int,
-            poses: bool = False):
-    """`episodes` deterministic episodes (no exploration noise) of one seed's policy; per-env first episode.
+            poses: bool = False, noise: float | jnp.ndarray = 0.0):
+    """`episodes` episodes of one seed's policy, per-env first episode: deterministic at noise 0, else with
+    exploration noise eps_1 ~ N(0, noise^2) on every action as in training (`td3.act`).
 
     With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
     """
     use_obstacle = env.task == 2
+    k_noise = jax.random.fold_in(key, 1)  # the starts keep split(key, episodes), as before noise existed
 
-    def body(carry, _):
+    def body(carry, t):
         state, active = carry
-        action = td3.act(agent, state.obs_c, state.obs_o, key, 0.0, use_obstacle)
+        action = td3.act(agent, state.obs_c, state.obs_o, jax.random.fold_in(k_noise, t), noise, use_obstacle)
         new = jax.vmap(env.step)(state, action)
         done = new.terminated | new.truncated
         m = new.metrics
@@ -95,7 +97,7 @@ def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array
         return (new, active & ~done), record
 
     state = jax.vmap(env.reset)(jax.random.split(key, episodes))
-    _, rec = jax.lax.scan(body, (state, jnp.ones(episodes, bool)), None, length=steps)
+    _, rec = jax.lax.scan(body, (state, jnp.ones(episodes, bool)), jnp.arange(steps))
     return rec
 
 
@@ -135,12 +137,16 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
 
 
 def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, scenario: str,
-             step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1) -> dict:
-    """The report: per seed and overall statistics of the checkpoint's policies. With `video`, the first
+             step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
+             noise: float = 0.0) -> dict:
+    """The report: per seed and overall statistics of the checkpoint's policies, acting with exploration noise of
+    std `noise` (0: the deterministic policy mu(s)). With `video`, the first
     `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4, else a PNG strip),
     and the report's "video" names the file written."""
     if not 1 <= video_episodes <= episodes:
         raise EvalError(f"--video-episodes {video_episodes}: must be between 1 and --episodes {episodes}")
+    if not noise >= 0:
+        raise EvalError(f"--noise {noise}: must be >= 0")
     cfg, trained_task, step, agents = load(path, step)
     task = trained_task if task is None else task
     if task != trained_task:
@@ -151,13 +157,15 @@ def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, sce
     env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
     seeds = jax.tree.leaves(agents)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
-    run = jax.jit(jax.vmap(lambda a, k: rollout(a, env, episodes, k, ecfg.env.episode_steps, poses=video is not None)))
-    recs = jax.device_get(run(agents, keys))
+    run = jax.jit(jax.vmap(lambda a, k, n: rollout(a, env, episodes, k, ecfg.env.episode_steps,
+                                                    poses=video is not None, noise=n), in_axes=(0, 0, None)))
+    recs = jax.device_get(run(agents, keys, jnp.float32(noise)))
     per_seed = [summarize(jax.tree.map(lambda x: x[s], recs), ecfg.env.control_period, task) for s in range(seeds)]
     overall = {k: (float(np.mean([p[k] for p in per_seed if p[k] is not None]))
                    if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
     overall["episodes"] = episodes * seeds
-    report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "per_seed": per_seed,
+    report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "noise": noise,
+              "per_seed": per_seed,
               "overall": overall}
     if video is not None:
         poses = episode_poses(jax.tree.map(lambda x: x[0], recs), video_episodes)

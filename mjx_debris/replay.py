@@ -13,7 +13,7 @@ Transitions are any pytree of arrays (normally `td3.Transition`); size-0 leaves 
 Per collection step:  buf = add_uniform(buf, transitions, episode_id)
                       per = record_episodes(per, done, episode_id, success, episode_return)
 with episode_id the id of the episode each transition belongs to (before the env advances its counter on done).
-Then, e.g. once per epoch: per, pbuf = rank_and_transfer(per, buf, pbuf); batch = sample_mixed(buf, pbuf, per, key, n).
+Then, e.g. once per epoch: per, pbuf = rank_and_transfer(per, buf, pbuf); batch, won = sample_mixed(buf, pbuf, per, key, n).
 """
 
 from __future__ import annotations
@@ -67,6 +67,7 @@ class PriorityBuffer:
     """B_p of Algorithm 1: a flat ring of transitions from top-ranked episodes."""
 
     data: Any  # pytree, leaves (priority_capacity, ...)
+    success: jnp.ndarray  # (priority_capacity,) bool: the transition's episode ended in a capture
     ptr: jnp.ndarray  # int32
     size: jnp.ndarray  # int32
 
@@ -130,15 +131,17 @@ def init_priority(example_transition, priority_capacity: int) -> PriorityBuffer:
     """Empty B_p of Algorithm 1 (line 1)."""
     return PriorityBuffer(
         data=_zeros_like_with(example_transition, priority_capacity),
+        success=jnp.zeros(priority_capacity, bool),
         ptr=jnp.zeros((), jnp.int32),
         size=jnp.zeros((), jnp.int32),
     )
 
 
 def sample_priority(pbuf: PriorityBuffer, key: jax.Array, n: int):
-    """Algorithm 1 line 4, the lambda N part: n transitions uniform over the valid entries of B_p."""
+    """Algorithm 1 line 4, the lambda N part: n transitions uniform over the valid entries of B_p, and (n,) bool
+    whether each one's episode ended in a capture."""
     rows = jax.random.randint(key, (n,), 0, jnp.maximum(pbuf.size, 1))
-    return jax.tree.map(lambda x: x[rows], pbuf.data)
+    return jax.tree.map(lambda x: x[rows], pbuf.data), pbuf.success[rows]
 
 
 def priority_fraction(psi: jnp.ndarray, lambda_max: float) -> jnp.ndarray:
@@ -247,9 +250,13 @@ def rank_and_transfer(
     n_ranked = jnp.sum(candidate, dtype=jnp.int32)
     ready = n_ranked >= per.episodes_per_interval
     chosen = _top_half(candidate, per.success, per.episode_return) & ready
-    chosen_ids = jnp.where(chosen, per.episode_id, -1)  # episode ids are >= 0
     valid_row = jnp.arange(capacity) < buf.size
-    match = jnp.any(buf.episode_id[:, :, None] == chosen_ids[None, :, :], axis=-1) & valid_row[:, None]
+
+    def rows_of(episodes):  # (capacity, num_envs) mask of the valid rows of B from the env's masked episodes
+        ids = jnp.where(episodes, per.episode_id, -1)  # episode ids are >= 0
+        return jnp.any(buf.episode_id[:, :, None] == ids[None, :, :], axis=-1) & valid_row[:, None]
+
+    match = rows_of(chosen)
 
     flat = match.reshape(-1)
     count = jnp.sum(flat, dtype=jnp.int32)
@@ -262,9 +269,10 @@ def rank_and_transfer(
         pbuf.data,
         buf.data,
     )
+    success = pbuf.success.at[dest].set(rows_of(chosen & per.success).reshape(-1), mode="drop")
     written = count - first_kept
     pbuf = pbuf.replace(
-        data=data, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity)
+        data=data, success=success, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity)
     )
 
     successes = jnp.sum(per.success & candidate)
@@ -277,12 +285,15 @@ def rank_and_transfer(
 
 def sample_mixed(buf: UniformBuffer, pbuf: PriorityBuffer, per: PERState, key: jax.Array, n: int):
     """Algorithm 1 line 4: a minibatch of n with round(lambda n) rows from B_p (none while B_p is empty) and the
-    rest from B; rows [0, round(lambda n)) come from B_p. jnp.round rounds half to even."""
+    rest from B; rows [0, round(lambda n)) come from B_p. jnp.round rounds half to even.
+
+    Returns the minibatch and (n,) bool: the row came from B_p and its episode ended in a capture."""
     n_priority = jnp.where(pbuf.size > 0, jnp.round(per.lam * n), 0).astype(jnp.int32)
     k_uniform, k_priority = jax.random.split(key)
     uniform = sample_uniform(buf, k_uniform, n)
-    priority = sample_priority(pbuf, k_priority, n)
+    priority, success = sample_priority(pbuf, k_priority, n)
     from_priority = jnp.arange(n) < n_priority
-    return jax.tree.map(
+    batch = jax.tree.map(
         lambda u, p: jnp.where(from_priority.reshape((n,) + (1,) * (u.ndim - 1)), p, u), uniform, priority
     )
+    return batch, from_priority & success

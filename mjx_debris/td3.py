@@ -58,6 +58,10 @@ class TD3Config:
     # the capture critics keep learning from r_c in task 2 instead of staying frozen as in Section V.B (they still
     # see s_c only): then Q_c also learns the task-2 states, which task 1 never shows it
     capture_learns_in_task2: bool = False
+    # not in the paper: weight beta of a behaviour-cloning term in the task-2 actor objective, eq. (41) minus
+    # beta * mean|Q| * mean ||mu(s) - a||^2 over the minibatch rows from B_p whose episode ended in a capture
+    # (self-imitation; mean|Q| of eq. (41)'s critic term, not differentiated, as in TD3+BC); 0: eq. (41) alone
+    imitation_weight: float = 0.0
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""
@@ -86,6 +90,8 @@ class TD3Config:
             value = getattr(self, name)
             if not (isinstance(value, tuple) and all(isinstance(h, int) and h > 0 for h in value)):
                 out.append(f"td3.{name}={value}: must be a tuple of positive integers")
+        if not self.imitation_weight >= 0:
+            out.append(f"td3.imitation_weight={self.imitation_weight}: must be >= 0")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             out.append(f"td3.max_grad_norm={self.max_grad_norm}: must be None or > 0")
         return out
@@ -295,6 +301,7 @@ def update(
     use_obstacle: bool,
     update_actor: bool | None = None,
     obstacle_floor: float = -jnp.inf,
+    imitate: jnp.ndarray | None = None,
 ) -> tuple[TD3State, dict[str, jnp.ndarray]]:
     """One TD3 gradient step: critics by eqs. (23)-(24) / (39)-(40); every policy_delay-th call the actor by
     eq. (41) (eqs. (25)-(26) without the obstacle pair) and soft targets by eqs. (27)-(28).
@@ -305,11 +312,13 @@ def update(
     The actor and targets update on calls number policy_delay, 2 * policy_delay, ... (1-based), decided by
     `lax.cond` on the step counter; a caller that knows the phase passes update_actor=True/False instead
     (static: under vmap a cond would run both branches). If any loss, objective or gradient is non-finite,
-    the whole step is discarded: only step and skipped_updates advance.
+    the whole step is discarded: only step and skipped_updates advance. imitate, (batch,) bool, marks the rows
+    whose actions the task-2 actor also imitates with config.imitation_weight (`replay.sample_mixed`).
 
     Metrics (float32 scalars): capture_critic_loss and capture_q (for a frozen pair: its TD loss and mean Q
     under the current policy's targets), obstacle_critic_loss and obstacle_q (when use_obstacle),
-    actor_objective (J of eq. (41) / (26) before this step's actor update; absent when update_actor=False),
+    actor_objective (J of eq. (41) / (26), with the imitation term if any, before this step's actor update; absent
+    when update_actor=False),
     actor_updated, skipped.
     """
     critic_opt = _optimizer(config.critic_lr, config.max_grad_norm)
@@ -336,7 +345,12 @@ def update(
         if not use_obstacle:
             return jnp.mean(q_c)
         q_o = apply_twin(state.obstacle_net, obstacle.params, obstacle_obs, action).min(axis=0)
-        return jnp.mean(config.alpha_c * q_c + config.alpha_o * q_o)
+        q = config.alpha_c * q_c + config.alpha_o * q_o
+        if not (config.imitation_weight and imitate is not None):
+            return jnp.mean(q)
+        gap = jnp.sum((action - batch.action) ** 2, axis=-1)
+        cloning = jnp.sum(jnp.where(imitate, gap, 0.0)) / jnp.maximum(jnp.sum(imitate), 1)
+        return jnp.mean(q) - config.imitation_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * cloning
 
     def actor_step(_):
         j, grads = jax.value_and_grad(objective)(state.actor_params)

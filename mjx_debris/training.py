@@ -119,13 +119,13 @@ class Task:
         for i in range(delay):
             key, k_sample, k_update = jax.random.split(key, 3)
             if self.task == 1:
-                batch = replay.sample_uniform(c.buffer, k_sample, n)
+                batch, won = replay.sample_uniform(c.buffer, k_sample, n), None
             else:
-                batch = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
+                batch, won = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
             agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3,
                                         train_capture=self.task == 1 or self.cfg.td3.capture_learns_in_task2,
                                         use_obstacle=self.task == 2, update_actor=i == delay - 1,
-                                        obstacle_floor=floor)
+                                        obstacle_floor=floor, imitate=won)
             block.append(metrics)
         metrics = {k: jnp.mean(jnp.stack([m[k] for m in block])) for k in block[0]}
         metrics |= {"actor_objective": block[-1]["actor_objective"],

@@ -142,6 +142,10 @@ def test_ring_keeps_the_last_slots_episodes():
     # env 0 remembers eps 2, 3 and env 1 eps 1, 2; ranked: env 0 ep 3 (T, 2) > env 1 ep 1 (F, 7)
     _, pbuf = rank(per, buf, pbuf)
     assert as_set(pbuf.data, pbuf.size) == episode_rows(0, {3}) | episode_rows(1, {1})
+    # each transferred row remembers whether its own episode ended in a capture: env 0 ep 3 did, env 1 ep 1 not
+    size = int(pbuf.size)
+    env, success = np.asarray(pbuf.data["env"])[:size], np.asarray(pbuf.success)[:size]
+    assert success[env == 0].all() and not success[env == 1].any()
     assert replay.episode_slots(replay.ReplayConfig(episodes_per_interval=4), 10) == 13
 
 
@@ -159,12 +163,16 @@ def test_sample_mixed_takes_the_lambda_share_from_priority():
     buf, pbuf, per = replay.init(replay.ReplayConfig(4, 4), marker, 2, SLOTS)
     buf = add(buf, {"src": jnp.array([1, 1])}, jnp.array([0, 0]))  # B rows: src 1
     key = jax.random.PRNGKey(3)
-    empty_p = sample_m(buf, pbuf, per.replace(lam=jnp.float32(0.5)), key, 16)
-    assert np.all(np.asarray(empty_p["src"]) == 1)  # B_p empty: everything from B
-    pbuf = pbuf.replace(data={"src": jnp.full(4, 2, jnp.int32)}, size=jnp.int32(2))  # B_p rows: src 2
+    empty_p, won = sample_m(buf, pbuf, per.replace(lam=jnp.float32(0.5)), key, 16)
+    assert np.all(np.asarray(empty_p["src"]) == 1) and not np.asarray(won).any()  # B_p empty: everything from B
+    # B_p rows: src 2 from a captured episode, src 3 from a failed one
+    pbuf = pbuf.replace(data={"src": jnp.array([2, 3, 2, 2], jnp.int32)}, success=jnp.array([True, False, True, True]),
+                        size=jnp.int32(2))
     for lam, from_p in ((0.25, 4), (0.5, 8), (0.0, 0), (0.375, 6)):
-        src = np.asarray(sample_m(buf, pbuf, per.replace(lam=jnp.float32(lam)), key, 16)["src"])
-        assert (src == 2).sum() == from_p and (src == 1).sum() == 16 - from_p
+        batch, won = sample_m(buf, pbuf, per.replace(lam=jnp.float32(lam)), key, 16)
+        src, won = np.asarray(batch["src"]), np.asarray(won)
+        assert (src >= 2).sum() == from_p and (src == 1).sum() == 16 - from_p
+        np.testing.assert_array_equal(won, src == 2)
 
 
 def test_config_problems():

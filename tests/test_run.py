@@ -102,7 +102,13 @@ def test_eval_reports_json(finished_run, cache_env):
     assert last["episodes"] == 4 and last["task"] == 2
     assert 0 <= last["success_rate"] <= 1 and 0 <= last["collision_rate"] <= 1 and last["mean_final_distance"] > 0
     report = json.loads((out / "eval_train.json").read_text())
-    assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"]
+    assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"] and report["noise"] == 0.0
+    # with exploration noise (a traced argument: the same compiled rollout) the same starts end elsewhere
+    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", "--report", str(out / "noisy.json"),
+            env=cache_env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    noisy = json.loads(r.stdout.strip().splitlines()[-1])
+    assert noisy["noise"] == 0.1 and noisy["mean_final_distance"] != last["mean_final_distance"]
 
 
 def snapshot(folder):
@@ -125,9 +131,11 @@ def test_eval_errors_are_one_line_and_touch_nothing(finished_run, tmp_path, cach
         meta.write_text(json.dumps(m))
     cases = [(tmp_path / "missing", "no such file"), (tmp_path, "no checkpoints/ folder"),
              (empty, "holds no checkpoint"), (corrupt, "corrupt checkpoint"), (mismatch, "does not match")]
+    cases.append((out, "--noise -1.0: must be >= 0"))
     for path, message in cases:
         before = snapshot(path) if path.exists() else None
-        r = run("eval.py", str(path), "--episodes", "2", env=cache_env)
+        noise = ["--noise", "-1"] if path == out else []
+        r = run("eval.py", str(path), "--episodes", "2", *noise, env=cache_env)
         assert r.returncode == 2, (path, r.stderr[-2000:])
         assert message in r.stderr and "Traceback" not in r.stderr, (message, r.stderr[-2000:])
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -277,6 +277,7 @@ def test_obstacle_critics_see_s_c_only_when_asked(task1_run, sees_c):
         ("capture_hidden", (-4,), "td3.capture_hidden=(-4,): must be a tuple of positive integers"),
         ("obstacle_hidden", [600], "td3.obstacle_hidden=[600]: must be a tuple of positive integers"),
         ("max_grad_norm", 0.0, "td3.max_grad_norm=0.0: must be None or > 0"),
+        ("imitation_weight", -0.5, "td3.imitation_weight=-0.5: must be >= 0"),
     ],
 )
 def test_config_problems_single_fields(field, value, line):
@@ -314,3 +315,31 @@ def test_static_actor_phase_matches_the_step_counter(task1_run, task2_run):
             assert ("actor_objective" in m) == (i == 2)
         for a, b in zip(leaves(state), leaves(states[3]), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_imitation_pulls_the_actor_to_the_marked_actions_only(task1_run):
+    """td3.imitation_weight: actor steps on one minibatch bring mu(s) to the stored actions of the rows marked
+    imitate and leave the unmarked rows' distance alone; with no row marked the step is the paper's eq. (41), up to
+    float32 rounding (the term adds 0 * gradient, which XLA fuses differently)."""
+    cfg = dataclasses.replace(CFG, imitation_weight=10.0, actor_lr=1e-2, policy_delay=1)
+    flags = dict(config=cfg, train_capture=False, use_obstacle=True, update_actor=True)
+    step = jax.jit(td3.update, static_argnames=tuple(flags))
+    start = td3.new_task2_state(jax.random.PRNGKey(1), task1_run[0][-1], cfg, OBS_C, OBS_O, ACT)
+    batch, key = make_batch(5, OBS_O), jax.random.PRNGKey(5)
+    marked = jnp.arange(N) < N // 2
+
+    def gaps(state):
+        mu = act(state, batch.obs_c, batch.obs_o, key, 0.0, use_obstacle=True)
+        return np.asarray(jnp.sum((mu - batch.action) ** 2, axis=-1))
+
+    state = start
+    for _ in range(200):
+        state, _ = step(state, batch, key, imitate=marked, **flags)
+    before, after = gaps(start), gaps(state)
+    assert after[:N // 2].mean() < 0.1 * before[:N // 2].mean()
+    assert after[N // 2:].mean() > 0.5 * before[N // 2:].mean()
+
+    plain = dict(flags, config=dataclasses.replace(cfg, imitation_weight=0.0))
+    none_marked, _ = step(start, batch, key, imitate=jnp.zeros(N, bool), **flags)
+    for a, b in zip(leaves(none_marked), leaves(step(start, batch, key, **plain)[0]), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
