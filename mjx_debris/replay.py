@@ -13,7 +13,8 @@ Transitions are any pytree of arrays (normally `td3.Transition`); size-0 leaves 
 Per collection step:  buf = add_uniform(buf, transitions, episode_id)
                       per = record_episodes(per, done, episode_id, success, episode_return)
 with episode_id the id of the episode each transition belongs to (before the env advances its counter on done).
-Then, e.g. once per epoch: per, pbuf = rank_and_transfer(per, buf, pbuf); batch, won = sample_mixed(buf, pbuf, per, key, n).
+Then, e.g. once per epoch: per, pbuf = rank_and_transfer(per, buf, pbuf);
+                            batch, won = sample_mixed(buf, pbuf, per, key, n).
 """
 
 from __future__ import annotations
@@ -272,7 +273,8 @@ def rank_and_transfer(
     success = pbuf.success.at[dest].set(rows_of(chosen & per.success).reshape(-1), mode="drop")
     written = count - first_kept
     pbuf = pbuf.replace(
-        data=data, success=success, ptr=(pbuf.ptr + written) % p_capacity, size=jnp.minimum(pbuf.size + written, p_capacity)
+        data=data, success=success, ptr=(pbuf.ptr + written) % p_capacity,
+        size=jnp.minimum(pbuf.size + written, p_capacity),
     )
 
     successes = jnp.sum(per.success & candidate)

@@ -150,6 +150,11 @@ def test_more_video_episodes_than_episodes_fail_before_loading(tmp_path):
         evaluate.evaluate(tmp_path / "missing_run", 2, None, 0, "train", video=tmp_path / "v.mp4", video_episodes=3)
 
 
+def test_negative_noise_fails_before_loading(tmp_path):
+    with pytest.raises(evaluate.EvalError, match="--noise -1.0: must be >= 0"):
+        evaluate.evaluate(tmp_path / "missing_run", 2, None, 0, "train", noise=-1.0)
+
+
 def changed_fields(a, b, prefix="") -> set[str]:
     """Dotted names of the leaf fields in which two (nested) config dataclasses differ."""
     out = set()

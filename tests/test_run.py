@@ -131,11 +131,9 @@ def test_eval_errors_are_one_line_and_touch_nothing(finished_run, tmp_path, cach
         meta.write_text(json.dumps(m))
     cases = [(tmp_path / "missing", "no such file"), (tmp_path, "no checkpoints/ folder"),
              (empty, "holds no checkpoint"), (corrupt, "corrupt checkpoint"), (mismatch, "does not match")]
-    cases.append((out, "--noise -1.0: must be >= 0"))
     for path, message in cases:
         before = snapshot(path) if path.exists() else None
-        noise = ["--noise", "-1"] if path == out else []
-        r = run("eval.py", str(path), "--episodes", "2", *noise, env=cache_env)
+        r = run("eval.py", str(path), "--episodes", "2", env=cache_env)
         assert r.returncode == 2, (path, r.stderr[-2000:])
         assert message in r.stderr and "Traceback" not in r.stderr, (message, r.stderr[-2000:])
         assert len(r.stderr.strip().splitlines()) == 1, r.stderr
