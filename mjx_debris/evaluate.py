@@ -165,8 +165,7 @@ def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, sce
                    if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
     overall["episodes"] = episodes * seeds
     report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "noise": noise,
-              "per_seed": per_seed,
-              "overall": overall}
+              "per_seed": per_seed, "overall": overall}
     if video is not None:
         poses = episode_poses(jax.tree.map(lambda x: x[0], recs), video_episodes)
         report["video"] = str(video_lib.render(video, robot, *poses, fps=1.0 / ecfg.env.control_period))

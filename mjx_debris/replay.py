@@ -252,12 +252,10 @@ def rank_and_transfer(
     ready = n_ranked >= per.episodes_per_interval
     chosen = _top_half(candidate, per.success, per.episode_return) & ready
     valid_row = jnp.arange(capacity) < buf.size
-
-    def rows_of(episodes):  # (capacity, num_envs) mask of the valid rows of B from the env's masked episodes
-        ids = jnp.where(episodes, per.episode_id, -1)  # episode ids are >= 0
-        return jnp.any(buf.episode_id[:, :, None] == ids[None, :, :], axis=-1) & valid_row[:, None]
-
-    match = rows_of(chosen)
+    # (capacity, num_envs, slots): row of B holds a transition of the env's episode in that ring slot
+    same_episode = (buf.episode_id[:, :, None] == per.episode_id[None, :, :]) & valid_row[:, None, None]
+    match = jnp.any(same_episode & chosen[None], axis=-1)
+    won = jnp.any(same_episode & (chosen & per.success)[None], axis=-1)
 
     flat = match.reshape(-1)
     count = jnp.sum(flat, dtype=jnp.int32)
@@ -270,7 +268,7 @@ def rank_and_transfer(
         pbuf.data,
         buf.data,
     )
-    success = pbuf.success.at[dest].set(rows_of(chosen & per.success).reshape(-1), mode="drop")
+    success = pbuf.success.at[dest].set(won.reshape(-1), mode="drop")
     written = count - first_kept
     pbuf = pbuf.replace(
         data=data, success=success, ptr=(pbuf.ptr + written) % p_capacity,
