@@ -3,6 +3,7 @@
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
        [--margin 0.12] [--link-push 2.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
        [--capture-distance LOW HIGH] [--box-beside-line] [--workspace-radius M] [--scene-seed N]
+       [--obstacle-gain K] [--obstacle-influence M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
@@ -75,6 +76,8 @@ def main():
                    help="detour: waypoint standoff and box clearance (m)")
     p.add_argument("--link-push", type=float, default=planner.LINK_PUSH,
                    help="detour: push of the arm point nearest the box out of it, in units of the ee speed")
+    p.add_argument("--turn", type=float, default=0.0,
+                   help="detour: gain (1/s) turning the tool axis toward the capture face (0: no rotation)")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.face_angle (rad)")
@@ -85,6 +88,8 @@ def main():
                    help="task 2: env.task.line_blocked off (the box need not cross the straight line)")
     p.add_argument("--workspace-radius", type=float, help="task 1: replaces env.task.workspace_radius (m)")
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
+    p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
+    p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
@@ -93,6 +98,9 @@ def main():
         if (value := getattr(a, name)) is not None:
             geometry[name] = tuple(value) if isinstance(value, list) else value
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
+    obstacle = {name: value for name in ("obstacle_gain", "obstacle_influence")
+                if (value := getattr(a, name)) is not None}
+    cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **obstacle))
     if problems := cfg.problems():
         p.error("; ".join(problems))
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, a.task)
@@ -102,7 +110,7 @@ def main():
     if a.policy == "straight":
         policy = planner.straight_line(env, a.gain)
     else:
-        policy = planner.detour(env, a.gain, a.margin, a.link_push)
+        policy = planner.detour(env, a.gain, a.margin, a.link_push, a.turn)
     success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)
@@ -110,7 +118,8 @@ def main():
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked",)},
               "margin": a.margin if a.policy == "detour" else None,
-              "link_push": a.link_push if a.policy == "detour" else None,
+              "link_push": a.link_push if a.policy == "detour" else None, "turn": a.turn,
+              "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),
               "collisions_by_link": np.bincount(link[collided], minlength=E.N_LINKS).tolist(),

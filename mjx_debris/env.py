@@ -289,9 +289,14 @@ class Env:
         twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale
         g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
         g_target = C.target_pose(g_ee, twist, cfg.control_period)
-        d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
-                                         self.substeps)
         t = state.task
+
+        def box_clearances(frames):  # of the link points, for the controller's obstacle term
+            return tasks.box_distance(link_points(frames[:, :3, 3], cfg.n_l), t.debris_pos, t.debris_quat,
+                                      cfg.task.box_half_size)
+
+        d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
+                                         self.substeps, box_clearances if self.task == 2 else None)
         if self.task == 1:
             t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.shoulder, cfg.control_period)
         d = self._write_mocap(d, t)

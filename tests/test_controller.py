@@ -155,3 +155,5 @@ def test_gains_violating_stability_are_rejected():
     assert len(msgs) == 6 and all("kd*(kp + ki*kd) > ki*kp" in m for m in msgs)
     assert C.ControllerConfig().problems() == []
     assert "controller.kp" in C.ControllerConfig(kp=(1.0, -1.0, 1.0, 1.0, 1.0, 1.0)).problems()[0]
+    assert C.ControllerConfig(obstacle_gain=-1.0, obstacle_influence=0.0).problems() == [
+        "controller.obstacle_gain=-1.0: must be >= 0", "controller.obstacle_influence=0.0: must be > 0"]
