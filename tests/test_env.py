@@ -331,16 +331,27 @@ def test_episode_end_hand_cases():
     assert end(1, yes, 0.3, 0.2, 0.01, strict) == (True, False, True)
 
 
-def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, started):
+@pytest.fixture(scope="module")
+def env2(robot):
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
+    return env, jax.jit(jax.vmap(env.step))
+
+
+def box_by_the_elbow(started, offset):
+    """Task states with the axis-aligned box's centre `offset` from the elbow P_4, static capture point."""
+    elbow = started.obs_o[:, 3 + 3 * 3 * 3:3 + 3 * 3 * 3 + 3]  # L_41 = P_4
+    return started.task.replace(debris_pos=elbow + jnp.asarray(offset),
+                                debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)),
+                                capture_vel=jnp.zeros((BATCH, 3)))
+
+
+def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, started, env2):
     """A box whose +x face centre sits on the elbow P_4: eq. (38) fires, the episode ends as a failure,
     and the auto-reset draws task-2 starts (Section V.B) that are blocked and collision-free."""
-    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
+    env, step = env2
     cfg = env.cfg
-    elbow = started.obs_o[:, 3 + 3 * 3 * 3:3 + 3 * 3 * 3 + 3]  # L_41 = P_4
-    box = started.task.replace(debris_pos=elbow - jnp.array([cfg.task.box_half_size[0], 0.0, 0.0]),
-                               debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)),
-                               capture_vel=jnp.zeros((BATCH, 3)))
-    out = jax.jit(jax.vmap(env.step))(started.replace(task=box), jnp.zeros((BATCH, 6)))
+    out = step(started.replace(task=box_by_the_elbow(started, [-cfg.task.box_half_size[0], 0.0, 0.0])),
+               jnp.zeros((BATCH, 6)))
     assert np.all(np.asarray(out.terminated)) and not np.any(np.asarray(out.truncated))
     assert not np.any(np.asarray(out.final["success"]))
     np.testing.assert_array_equal(out.rewards["r_o2"], -cfg.k_o4)
@@ -361,6 +372,30 @@ def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, start
     links = np.asarray(out.obs_o[:, 3:3 + 63]).reshape(BATCH, 21, 3)
     start_gap = np.linalg.norm(links[:, :, None] - np.asarray(surf)[:, None], axis=-1).min(axis=(1, 2))
     assert np.all(start_gap > cfg.k_o5)
+
+
+def test_obstacle_term_moves_the_elbow_off_the_box_and_holds_the_ee(robot, started, env2):
+    """controller.obstacle_gain in task 2: under a zero twist, one agent step with the box's -y face 0.1 m beside
+    the elbow lowers the links' U_o below what the paper's controller leaves, while the ee stays put in both."""
+    env, step = env2
+    gained = E.make_env(robot, env.cfg, C.ControllerConfig(obstacle_gain=300.0), task=2)
+    half = env.cfg.task.box_half_size
+    state = started.replace(task=box_by_the_elbow(started, [0.0, half[1] + 0.1, 0.0]))
+
+    def potential_and_ee(out):
+        links = out.obs_o[:, 3:3 + 63].reshape(BATCH, 21, 3)
+        clear = jax.vmap(T.box_distance, (0, 0, 0, None))(links, state.task.debris_pos, state.task.debris_quat, half)
+        u = jax.vmap(C.obstacle_potential, (0, None))(clear, gained.ctrl_cfg.obstacle_influence)
+        return np.asarray(u), np.asarray(out.obs_c[:, 14:17])
+
+    outs = [f(state, jnp.zeros((BATCH, 6))) for f in (step, jax.jit(jax.vmap(gained.step)))]
+    assert not any(np.any(np.asarray(out.terminated)) for out in outs)
+    (u_paper, ee_paper), (u_gained, ee_gained) = (potential_and_ee(out) for out in outs)
+    u_start, ee_start = potential_and_ee(started.replace(task=state.task))
+    assert np.all(u_start > 0.1), u_start  # the links feel the box
+    assert np.all(u_gained < 0.25 * u_paper), (u_gained, u_paper, u_start)
+    for ee in (ee_paper, ee_gained):  # the internal motion leaves the ee where it was (measured: 3 mm at most)
+        assert np.abs(ee - ee_start).max() < 5e-3
 
 
 def test_hidden_capture_orientation_shows_the_identity_frame(robot, env1, started):
