@@ -138,8 +138,8 @@ def init_state(robot: Robot, d: mjx.Data) -> ControllerState:
 
 
 def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data, g_target: jaxlie.SE3,
-            target_twist: jnp.ndarray, grad_obstacle: jnp.ndarray | None = None) -> tuple[jnp.ndarray, ControllerState,
-                                                                                           dict]:
+            target_twist: jnp.ndarray,
+            grad_obstacle: jnp.ndarray | None = None) -> tuple[jnp.ndarray, ControllerState, dict]:
     """Joint torques from eqs. (8)-(22) and the feedback transformation (module docstring).
 
     `target_twist` is the target frame's body twist (the agent's action of eq. 29; zero for a fixed target).
