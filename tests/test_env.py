@@ -391,7 +391,7 @@ def test_obstacle_term_moves_the_elbow_off_the_box_and_holds_the_ee(robot, start
     outs = [f(state, jnp.zeros((BATCH, 6))) for f in (step, jax.jit(jax.vmap(gained.step)))]
     assert not any(np.any(np.asarray(out.terminated)) for out in outs)
     (u_paper, ee_paper), (u_gained, ee_gained) = (potential_and_ee(out) for out in outs)
-    u_start, ee_start = potential_and_ee(started.replace(task=state.task))
+    u_start, ee_start = potential_and_ee(state)
     assert np.all(u_start > 0.1), u_start  # the links feel the box
     assert np.all(u_gained < 0.25 * u_paper), (u_gained, u_paper, u_start)
     for ee in (ee_paper, ee_gained):  # the internal motion leaves the ee where it was (measured: 3 mm at most)

@@ -167,9 +167,9 @@ def test_obstacle_gradient_predicts_the_potential_along_a_free_floating_rollout(
     d = mujoco.MjData(m)
     zero_momentum_state(m, d, idx, np.random.default_rng(4), speed=1.0)
     elbow = d.xpos[idx.link_bodies[3]]
-    box = (jnp.asarray(elbow + np.array([0.25, 0.1, 0.0]), jnp.float32), jnp.array([0.9, 0.1, 0.3, 0.2]),
+    quat = np.array([0.9, 0.1, 0.3, 0.2])
+    box = (jnp.asarray(elbow + np.array([0.25, 0.1, 0.0]), jnp.float32), jnp.asarray(quat / np.linalg.norm(quat)),
            (0.15, 0.25, 0.1))
-    box = (box[0], box[1] / jnp.linalg.norm(box[1]), box[2])
     of_joints = lambda joints: tasks.box_distance(E.link_points(joints, 3), *box)  # noqa: E731
     clearances = lambda frames: of_joints(frames[:, :3, 3])  # noqa: E731
 
