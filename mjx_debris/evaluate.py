@@ -110,9 +110,12 @@ def episode_poses(rec: dict, episodes: int) -> tuple[np.ndarray, np.ndarray, np.
 
 
 def summarize(rec: dict, control_period: float, task: int) -> dict:
-    """Success, collision and tracking statistics of one seed's records (time-major, first episodes only)."""
+    """Success, collision and tracking statistics of one seed's records (time-major, first episodes only). The
+    distances average over the episodes that stayed finite: one that ended in a NaN reset counts in nan_resets,
+    and its diverging steps before the reset would swamp the means."""
     r = {k: np.asarray(v) for k, v in rec.items()}
     active, done = r["active"], r["done"]
+    finite = ~(r["nan"] & active).any(axis=0)
     end = np.argmax(done, axis=0)  # first done step of each env
     envs = np.arange(done.shape[1])
     at_end = lambda k: r[k][end, envs]  # noqa: E731
@@ -126,8 +129,9 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
         "self_collision_rate": float((r["self_collision"] & active).any(axis=0).mean()),
         "mean_time_to_capture_s": (float(first_capture[first_capture > 0].mean() * control_period)
                                    if (first_capture > 0).any() else None),
-        "mean_final_distance": float(at_end("distance").mean()),
-        "mean_distance": float((r["distance"] * active).sum() / active.sum()),
+        "mean_final_distance": float(at_end("distance")[finite].mean()) if finite.any() else None,
+        "mean_distance": (float(np.where(active, r["distance"], 0.0)[:, finite].sum() / active[:, finite].sum())
+                          if finite.any() else None),
         "min_manipulability": float(np.where(active, r["manipulability"], np.inf).min()),
         "singularity_field_activations": int((r["field_active"] & active).sum()),
         "return_c": float(at_end("return_c").mean()),

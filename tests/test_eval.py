@@ -145,6 +145,27 @@ def test_episode_poses_cut_each_episode_at_its_end():
     assert mp.shape == (5, 2, 3) and mq.shape == (5, 2, 4)
 
 
+def test_distances_leave_out_the_episode_that_ended_in_a_nan_reset():
+    steps, envs = 3, 3
+    active = np.ones((steps, envs), bool)
+    done = np.zeros((steps, envs), bool)
+    done[-1] = True
+    nan = np.zeros((steps, envs), bool)
+    nan[-1, 1] = True  # env 1 diverges: its distance grows, then its physics turns NaN and the env is reset
+    distance = np.array([[0.3, 0.3, 0.5], [0.2, 40.0, 0.4], [0.1, 6000.0, 0.3]])
+    flags = np.zeros((steps, envs), bool)
+    rec = {"active": active, "done": done, "nan": nan, "distance": distance, "captured": distance <= 0.05,
+           "success": flags, "collision": flags, "self_collision": flags, "field_active": flags,
+           "manipulability": np.ones((steps, envs)), "return_c": np.zeros((steps, envs)),
+           "return_o": np.zeros((steps, envs)), "length": np.full((steps, envs), steps)}
+    s = evaluate.summarize(rec, 0.1, 2)
+    assert s["nan_resets"] == 1
+    assert s["mean_final_distance"] == pytest.approx((0.1 + 0.3) / 2)
+    assert s["mean_distance"] == pytest.approx((0.3 + 0.2 + 0.1 + 0.5 + 0.4 + 0.3) / 6)
+    rec["nan"][:] = True
+    assert evaluate.summarize(rec, 0.1, 2)["mean_distance"] is None
+
+
 def test_more_video_episodes_than_episodes_fail_before_loading(tmp_path):
     with pytest.raises(evaluate.EvalError, match="--video-episodes 3: must be between 1 and --episodes 2"):
         evaluate.evaluate(tmp_path / "missing_run", 2, None, 0, "train", video=tmp_path / "v.mp4", video_episodes=3)
