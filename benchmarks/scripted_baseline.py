@@ -76,8 +76,8 @@ def main():
                    help="detour: waypoint standoff and box clearance (m)")
     p.add_argument("--link-push", type=float, default=planner.LINK_PUSH,
                    help="detour: push of the arm point nearest the box out of it, in units of the ee speed")
-    p.add_argument("--turn", type=float, default=0.0,
-                   help="detour: gain (1/s) turning the tool axis toward the capture face (0: no rotation)")
+    p.add_argument("--turn", type=float, default=planner.TURN,
+                   help="detour: gain (1/s) turning the tool axis toward the box's nearest point (0: no rotation)")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.face_angle (rad)")

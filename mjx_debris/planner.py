@@ -4,7 +4,9 @@ task-2 demonstrations with the detour.
 
 Both send the ee body twist a proportional law asks for: linear part gain * (goal - P_ee) in the ee frame, in
 units of env.max_linear_twist and clipped to [-1, 1]; angular part zero, unless the detour's `turn` > 0 turns the
-tool axis (the ee's z) toward the inward normal of the capture face at `turn` (1/s) times the sine of their angle.
+tool axis (the ee's z) toward the box's point nearest the ee, at `turn` (1/s) times the sine of their angle. That
+keeps the wrist on the far side of the ee from the box, and at the capture point it aims the tool into the capture
+face.
 - straight: goal = P_tar, the box ignored.
 - detour: while the ee is behind the plane of the capture face, the goal is a waypoint `margin` in front of P_tar
   along the face normal, and within `margin` of the box the part of the velocity that points into the box is
@@ -22,7 +24,7 @@ from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import tasks
 
-GAIN, MARGIN, LINK_PUSH = 2.0, 0.12, 2.0  # 1/s, m, ee speeds: the settings measured in benchmarks/RESULTS.md
+GAIN, MARGIN, LINK_PUSH, TURN = 2.0, 0.12, 2.0, 1.0  # 1/s, m, ee speeds, 1/s: the settings measured in RESULTS.md
 
 
 def straight_line(env: E.Env, gain: float = GAIN):
@@ -36,7 +38,7 @@ def straight_line(env: E.Env, gain: float = GAIN):
     return act
 
 
-def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = 0.0):
+def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
@@ -61,8 +63,7 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
         i = jnp.argmin(link_clear)
         push = link_push * speed * jnp.clip((margin - link_clear[i]) / margin, 0.0, 1.0)
         velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
-        tool = ee[:3, 2]
-        spin = turn * jnp.cross(tool, -normal)  # turns the tool axis into the capture face, the wrist out of the box
+        spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
         return jnp.concatenate([jnp.clip(ee[:3, :3].T @ velocity / env.cfg.max_linear_twist, -1.0, 1.0),
                                 jnp.clip(ee[:3, :3].T @ spin / env.cfg.max_angular_twist, -1.0, 1.0)])
 

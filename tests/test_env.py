@@ -15,6 +15,7 @@ import pytest
 from mjx_debris import controller as C
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
+from mjx_debris import planner
 from mjx_debris import tasks as T
 
 BATCH = 4
@@ -396,6 +397,32 @@ def test_obstacle_term_moves_the_elbow_off_the_box_and_holds_the_ee(robot, start
     assert np.all(u_gained < 0.25 * u_paper), (u_gained, u_paper, u_start)
     for ee in (ee_paper, ee_gained):  # the internal motion leaves the ee where it was (measured: 3 mm at most)
         assert np.abs(ee - ee_start).max() < 5e-3
+
+
+def test_detour_turn_aims_the_tool_at_the_box_and_holds_the_ee(robot, started, env2):
+    """planner.detour's angular part alone, three agent steps with the box's -y face 0.1 m beside the ee: the tool
+    axis turns toward the box's nearest point (measured: 80-96 degrees -> 70-87), and the ee stays where it was."""
+    env, step = env2
+    beside = jnp.array([0.0, env.cfg.task.box_half_size[1] + 0.1, 0.0])
+    state = started.replace(task=started.task.replace(
+        debris_pos=started.obs_c[:, 14:17] + beside,  # s_c[14:17] is P_ee
+        debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)), capture_vel=jnp.zeros((BATCH, 3))))
+
+    def aim_angle_and_ee(s):
+        ee = jax.vmap(lambda q: K.forward_kinematics(robot, q)[-1])(s.data.qpos)
+        inward = -jax.vmap(jax.grad(T.box_distance), (0, 0, 0, None))(
+            ee[:, :3, 3], state.task.debris_pos, state.task.debris_quat, env.cfg.task.box_half_size)
+        cos = np.clip(np.sum(np.asarray(ee[:, :3, 2] * inward), axis=1), -1.0, 1.0)
+        return np.degrees(np.arccos(cos)), np.asarray(ee[:, :3, 3])
+
+    act = jax.jit(jax.vmap(planner.detour(env)))
+    s = state
+    for _ in range(3):
+        s = step(s, act(s).at[:, :3].set(0.0))
+        assert not np.any(np.asarray(s.terminated))
+    (angle_start, ee_start), (angle_end, ee_end) = aim_angle_and_ee(state), aim_angle_and_ee(s)
+    assert np.all(angle_start - angle_end > 5.0), (angle_start, angle_end)
+    assert np.abs(ee_end - ee_start).max() < 5e-3
 
 
 def test_hidden_capture_orientation_shows_the_identity_frame(robot, env1, started):
