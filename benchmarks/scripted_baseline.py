@@ -1,7 +1,7 @@
 """Scripted baselines: steer the ee straight at the capture point, or round the debris box, one episode per env.
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
-       [--margin 0.12] [--link-push 2.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
+       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
        [--capture-distance LOW HIGH] [--box-beside-line] [--workspace-radius M] [--scene-seed N]
        [--obstacle-gain K] [--obstacle-influence M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
@@ -118,7 +118,8 @@ def main():
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked",)},
               "margin": a.margin if a.policy == "detour" else None,
-              "link_push": a.link_push if a.policy == "detour" else None, "turn": a.turn,
+              "link_push": a.link_push if a.policy == "detour" else None,
+              "turn": a.turn if a.policy == "detour" else None,
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),
