@@ -2,8 +2,8 @@
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
        [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
-       [--capture-distance LOW HIGH] [--box-beside-line] [--workspace-radius M] [--scene-seed N]
-       [--obstacle-gain K] [--obstacle-influence M]
+       [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line] [--box-beyond-ee] [--workspace-radius M]
+       [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
@@ -30,7 +30,7 @@ from mjx_debris import planner
 
 
 # the env.task fields the flags of the same names replace (--box-beside-line turns off line_blocked)
-GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "workspace_radius", "scene_seed")
+GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "reach_radius", "workspace_radius", "scene_seed")
 
 
 def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
@@ -84,8 +84,11 @@ def main():
     p.add_argument("--clearance", type=float, help="task 2: replaces env.task.clearance (m)")
     p.add_argument("--capture-distance", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.capture_distance (m)")
+    p.add_argument("--reach-radius", type=float, help="replaces env.task.reach_radius (m)")
     p.add_argument("--box-beside-line", action="store_true",
                    help="task 2: env.task.line_blocked off (the box need not cross the straight line)")
+    p.add_argument("--box-beyond-ee", action="store_true",
+                   help="task 2: turns on env.task.box_beyond_ee (the box centre farther from the shoulder than the ee)")
     p.add_argument("--workspace-radius", type=float, help="task 1: replaces env.task.workspace_radius (m)")
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
@@ -94,6 +97,7 @@ def main():
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
     geometry = {"line_blocked": False} if a.box_beside_line else {}
+    geometry |= {"box_beyond_ee": True} if a.box_beyond_ee else {}
     for name in GEOMETRY_FLAGS:
         if (value := getattr(a, name)) is not None:
             geometry[name] = tuple(value) if isinstance(value, list) else value
@@ -116,7 +120,7 @@ def main():
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
-              **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked",)},
+              **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked", "box_beyond_ee")},
               "margin": a.margin if a.policy == "detour" else None,
               "link_push": a.link_push if a.policy == "detour" else None,
               "turn": a.turn if a.policy == "detour" else None,

@@ -17,7 +17,8 @@ an angle beta in `face_angle` with the direction from the capture point back to 
 lies partly across the straight line from the start ee to the point. `candidates` such placements are
 drawn and the first valid one is kept (valid: the segment start-ee -> point passes through the box, unless
 `line_blocked` is off, the arm's link points and the ee clear the box by `clearance`, the point is within
-`reach_radius` of the shoulder (joint 2), and the box stays out of the spacecraft base); `TaskState.blocked`
+`reach_radius` of the shoulder (joint 2), the box stays out of the spacecraft base, and with `box_beyond_ee` its
+centre is farther from the shoulder than the start ee); `TaskState.blocked`
 says whether one was. With `scene_seed` >= 0 every episode draws its candidates from that one seed, so the
 scene stays the same relative to the start ee (one reading of the paper's single task-2 environment, Fig. 3).
 Poses are [wxyz] quaternions and world-frame positions throughout.
@@ -70,6 +71,9 @@ class TaskConfig:
     # task 2: >= 0 draws every episode's placement from this one seed, so the box and point keep their place
     # relative to the start ee (which still varies with EnvConfig.start_perturbation); -1 draws a new scene each episode
     scene_seed: int = -1
+    # task 2: the box centre must lie farther from the shoulder (joint 2) than the start ee, so the debris is out in
+    # front of the arm, not between its links and the spacecraft (RESULTS.md, "Where the box sits")
+    box_beyond_ee: bool = False
 
     def problems(self) -> list[str]:
         out = []
@@ -218,7 +222,8 @@ def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder:
         clear = box_distance(arm, centre, quat, cfg.box_half_size).min() > cfg.clearance
         reach = jnp.linalg.norm(point - shoulder) <= cfg.reach_radius
         outside_base = jnp.abs(surface_points(centre, quat, offsets)).max(axis=1).min() > base_half + 0.05
-        return hits & clear & reach & outside_base
+        beyond = (jnp.linalg.norm(centre - shoulder) > jnp.linalg.norm(start_ee - shoulder)) | (not cfg.box_beyond_ee)
+        return hits & clear & reach & outside_base & beyond
 
     ok = jax.vmap(valid)(points, centres, quats)
     i = jnp.argmax(ok)

@@ -195,7 +195,7 @@ def test_segment_box_intersection_hand_cases():
 
 def task2_starts_from_home(robot, cfg: T.TaskConfig):
     """256 task-2 placements for the arm at HOME: the task states, the start ee, whether the box crosses the
-    segment start ee -> capture point, and the arm's clearance from the box."""
+    segment start ee -> capture point, the arm's clearance from the box, and the shoulder (joint 2)."""
     frames = K.forward_kinematics(robot, jnp.zeros(robot.mj.nq).at[3].set(1.0).at[robot.idx.arm_qpos].set(
         jnp.asarray(E.HOME)))
     ee, shoulder = frames[-1, :3, 3], frames[1, :3, 3]
@@ -206,7 +206,7 @@ def task2_starts_from_home(robot, cfg: T.TaskConfig):
         s.capture_pos, s.debris_pos, s.debris_quat)
     arm = jnp.concatenate([links, ee[None]])
     clear = jax.vmap(lambda c, q: T.box_distance(arm, c, q, cfg.box_half_size).min())(s.debris_pos, s.debris_quat)
-    return s, ee, np.asarray(hits), np.asarray(clear)
+    return s, ee, np.asarray(hits), np.asarray(clear), shoulder
 
 
 def test_task2_box_lies_across_the_start_line(robot):
@@ -214,7 +214,7 @@ def test_task2_box_lies_across_the_start_line(robot):
     100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff, and
     the arm starts clear of the box."""
     cfg = T.TaskConfig()
-    s, ee, hits, clear = task2_starts_from_home(robot, cfg)
+    s, ee, hits, clear, _ = task2_starts_from_home(robot, cfg)
     blocked = np.asarray(s.blocked)
     assert blocked.mean() >= 0.98, blocked.mean()
     assert np.all(hits[blocked])
@@ -231,11 +231,26 @@ def test_task2_line_blocked_off_lets_the_box_lie_beside_the_line(robot):
     angles of 92-115 degrees most straight lines then miss the box (ad hoc over 128 env resets: 5% cross), while
     the arm still starts clear of it."""
     cfg = T.TaskConfig(face_angle=(1.6, 2.0), line_blocked=False)
-    s, _, hits, clear = task2_starts_from_home(robot, cfg)
+    s, _, hits, clear, _ = task2_starts_from_home(robot, cfg)
     valid = np.asarray(s.blocked)
     assert valid.mean() >= 0.98, valid.mean()
     assert 0.0 < hits[valid].mean() < 0.5, hits[valid].mean()
     assert np.all(clear[valid] > cfg.clearance)
+
+
+def test_task2_box_beyond_ee_keeps_the_box_out_in_front_of_the_arm(robot):
+    """With env.task.box_beyond_ee every valid placement of 256 resets from HOME has the box centre farther from
+    the shoulder than the start ee, and >= 98% are valid; without it a third or more of them are nearer."""
+    def beyond(cfg):
+        s, ee, _, _, shoulder = task2_starts_from_home(robot, cfg)
+        farther = np.linalg.norm(np.asarray(s.debris_pos - shoulder), axis=1) > float(jnp.linalg.norm(ee - shoulder))
+        return np.asarray(s.blocked), farther
+
+    valid, farther = beyond(T.TaskConfig(box_beyond_ee=True))
+    assert valid.mean() >= 0.98, valid.mean()
+    assert np.all(farther[valid])
+    valid, farther = beyond(T.TaskConfig())
+    assert (~farther[valid]).mean() > 0.33, (~farther[valid]).mean()
 
 
 def test_task2_scene_seed_keeps_one_scene(robot):
