@@ -1,6 +1,7 @@
 """Data-parallel training (issue #9) on 4 fake CPU devices: a task-1 run whose envs are split over 4 devices gives
-the parameters of the same run on 1 device, each device holds a quarter of the envs and of the replay buffer,
-and num_envs that does not split evenly is one line from run.validate.
+the parameters, buffers and metrics of the same run on 1 device, and its actor takes the same actions; each
+device holds a quarter of the envs and of the replay buffer; num_envs that does not split evenly is one line from
+run.validate.
 
 XLA reads the device count once, when JAX starts, so the computation runs in a subprocess (this file run as a
 script) with XLA_FLAGS=--xla_force_host_platform_device_count=4; both meshes (devices[:1] and all 4) are
@@ -18,7 +19,8 @@ DEVICES = 4
 
 
 def tiny_config():
-    """SMOKE shrunk to compile fast: euler, 1 seed, 2 envs per device, 5-step episodes, one-layer nets of 16."""
+    """SMOKE shrunk to compile fast: euler, 1 seed, 2 envs per device, 5-step episodes, one-layer nets of 16, two
+    warm-up epochs (random actions, TD3 updates)."""
     from mjx_debris import config
 
     s = config.SMOKE
@@ -27,7 +29,7 @@ def tiny_config():
         td3=dataclasses.replace(s.td3, actor_hidden=(16,), capture_hidden=(16,), obstacle_hidden=(16,)),
         replay=dataclasses.replace(s.replay, capacity_per_env=20),
         train=dataclasses.replace(s.train, seeds=1, num_envs=2 * DEVICES, steps_per_epoch=5, updates_per_epoch=2,
-                                  batch_size=16, warmup_epochs=1))
+                                  batch_size=16, warmup_epochs=2))
 
 
 def test_four_devices_train_like_one():
@@ -58,11 +60,26 @@ def check_split(carry, devices: int):
         assert shard_shapes(x) == [(d, x.shape) for d in range(devices)], (name, shard_shapes(x))
 
 
-def main():
-    """Two epochs of task 1 on a mesh of 1 device and on one of 4, from the same initial carry; compare."""
-    import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+def assert_close(one, four, what: str):
+    """Every leaf of the 4-device tree within float32 rounding of the 1-device one."""
     import jax
     import numpy as np
+
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6,
+                                                         err_msg=what), one, four)
+
+
+def main():
+    """The warm-up epochs on a mesh of 1 device and on one of 4 from the same initial carry, compared; then one
+    epoch with the trained actor from one carry on both meshes, compared at its first step.
+
+    Only the first step of the acting epoch is compared: from there the untrained actor closes a loop through the
+    arm that grows the float32 rounding of its forward pass, which the two meshes compile for other batch shapes
+    (2 envs against 8), some 2e4-fold in five steps. On a 2-core AMD EPYC the stored transitions' largest
+    deviation, as a fraction of the tolerance below, was 0.11, 0.12, 0.87, 2.0 and 2,800 at steps 1-5 (and 1e-3
+    after the warm-up epochs, whose random actions leave no such loop)."""
+    import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+    import jax
 
     from mjx_debris import model, run, sharding, training
 
@@ -86,16 +103,21 @@ def main():
     carries = {1: jax.device_put(jax.device_get(carry), sharding.carry_shardings(carry, meshes[1])), DEVICES: carry}
     metrics = {}
     for n, task in tasks.items():
-        for _ in range(2):  # a warm-up epoch of random actions, then one that acts with the trained actor
+        for _ in range(cfg.train.warmup_epochs):
             carries[n], metrics[n] = task.epoch_fn(carries[n])
     check_split(carries[DEVICES], DEVICES)
-    close = dict(rtol=1e-4, atol=1e-6)
     for part in ("agent", "buffer", "env"):
-        jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), **close, err_msg=part),
-                     getattr(carries[1], part), getattr(carries[DEVICES], part))
-    jax.tree.map(lambda a, b: np.testing.assert_allclose(np.asarray(a), np.asarray(b), **close), metrics[1],
-                 metrics[DEVICES])
-    assert int(carries[DEVICES].agent.step[0]) == 2 * cfg.train.updates_per_epoch
+        assert_close(getattr(carries[1], part), getattr(carries[DEVICES], part), part)
+    assert_close(metrics[1], metrics[DEVICES], "metrics")
+
+    shared = jax.device_get(carries[1])
+    first_slot = int(shared.buffer.ptr[0])
+    first_step = {}
+    for n, task in tasks.items():
+        acted, _ = task.epoch_fn(jax.device_put(shared, sharding.carry_shardings(shared, meshes[n])))
+        first_step[n] = jax.tree.map(lambda x: x[:, first_slot], acted.buffer.data)
+        assert int(acted.agent.step[0]) == (cfg.train.warmup_epochs + 1) * cfg.train.updates_per_epoch
+    assert_close(first_step[1], first_step[DEVICES], "first transition of the acting epoch")
     print("ok")
 
 
