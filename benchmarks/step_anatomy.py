@@ -1,0 +1,99 @@
+"""Where the time of one agent step (`env.step`) goes: its pieces timed alone at one batch, in one run on one device.
+
+Usage: python -m benchmarks.step_anatomy [--batch 64] [--task 1|2] [--integrator rk4|euler]
+Pieces, each jit(vmap(...)) over the batch, compiled together (`benchmarks.common.compile_all`), then timed alone
+(best of 3 after a warm-up):
+  raw physics      the ceiling: `substeps` raw mjx.step + ee Jacobian (benchmarks/mjx_ceiling.py)
+  control period   controller.control_period: the manipulability gradient, then `substeps` controlled steps
+                   (the obstacle term is left out: controller.obstacle_gain is 0 by default)
+  gradient         kinematics.manipulability_and_gradient alone (inside control period, once per agent step)
+  reset branch     the fresh episode that `env.step` builds for every env and keeps only where one ended
+  observation      env.observe
+  env.step         the whole agent step (random actions)
+Also the size of each piece's jaxpr (equations, nested ones included): what tracing and XLA compile work through.
+Prints a line per piece and, last, one JSON line.
+"""
+
+import argparse
+import json
+
+import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import jax
+import jax.numpy as jnp
+import jaxlie
+
+from benchmarks.common import compile_all, device_name, device_turn, time_compiled
+from benchmarks.mjx_ceiling import batch_data, raw_rollout
+from mjx_debris import controller as C
+from mjx_debris import env as E
+from mjx_debris import kinematics as K
+from mjx_debris import model
+
+
+def equations(jaxpr) -> int:
+    """Equations of a jaxpr, counting those of the jaxprs nested in its primitives (scan bodies, calls)."""
+    total = 0
+    for eqn in jaxpr.eqns:
+        total += 1
+        for param in eqn.params.values():
+            inner = getattr(param, "jaxpr", None)
+            if inner is not None:
+                total += equations(getattr(inner, "jaxpr", inner))
+    return total
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--task", type=int, default=1, choices=(1, 2))
+    p.add_argument("--integrator", default=model.ModelConfig.integrator, choices=sorted(model.INTEGRATORS))
+    a = p.parse_args()
+    robot = model.load(model.ModelConfig(integrator=a.integrator))
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
+    precision = env.cfg.physics_precision
+
+    def control_period(state):
+        with jax.default_matmul_precision(precision):
+            g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
+            return C.control_period(robot, env.ctrl_cfg, state.ctrl, state.data, g_ee, jnp.zeros(6), env.substeps)
+
+    def gradient(state):
+        with jax.default_matmul_precision(precision):
+            return K.manipulability_and_gradient(robot, state.data)
+
+    def reset_branch(key):
+        with jax.default_matmul_precision(precision):
+            return env._start(key)
+
+    def observation(state):
+        with jax.default_matmul_precision(precision):
+            return env.observe(state.data, state.task)
+
+    keys = jax.random.split(jax.random.PRNGKey(0), a.batch)
+    state = jax.jit(jax.vmap(env.reset))(keys)
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (a.batch, 6), minval=-1.0, maxval=1.0)
+    raw_data = batch_data(robot, a.batch)
+    pieces = {
+        "raw physics": (raw_rollout(robot, env.substeps), (raw_data,)),
+        "control period": (jax.jit(jax.vmap(control_period)), (state,)),
+        "gradient": (jax.jit(jax.vmap(gradient)), (state,)),
+        "reset branch": (jax.jit(jax.vmap(reset_branch)), (keys,)),
+        "observation": (jax.jit(jax.vmap(observation)), (state,)),
+        "env.step": (jax.jit(jax.vmap(env.step)), (state, actions)),
+    }
+    sizes = {name: equations(jax.make_jaxpr(fn)(*args).jaxpr) for name, (fn, args) in pieces.items()}
+    compiled = compile_all(pieces)
+    print(f"{'piece':>15} {'ms per agent step':>18} {'of env.step':>12} {'jaxpr eqns':>11}"
+          f"   ({device_name()}, batch {a.batch}, task {a.task}, {a.integrator}, {env.substeps} substeps)", flush=True)
+    with device_turn():
+        seconds = {name: time_compiled(compiled[name], *args) for name, (_, args) in pieces.items()}
+    for name in pieces:
+        print(f"{name:>15} {1e3 * seconds[name]:>18.2f} {seconds[name] / seconds['env.step']:>12.2f} "
+              f"{sizes[name]:>11,}", flush=True)
+    print(json.dumps({"device": device_name(), "batch": a.batch, "task": a.task, "integrator": a.integrator,
+                      "substeps": env.substeps, "ms": {k: 1e3 * v for k, v in seconds.items()},
+                      "jaxpr_equations": sizes}))
+
+
+if __name__ == "__main__":
+    main()
