@@ -76,7 +76,7 @@ def main():
     Only the first step of the acting epoch is compared: from there the untrained actor closes a loop through the
     arm that grows the float32 rounding of its forward pass, which the two meshes compile for other batch shapes
     (2 envs against 8), some 2e4-fold in five steps. On a 2-core AMD EPYC the stored transitions' largest
-    deviation, as a fraction of the tolerance below, was 0.11, 0.12, 0.87, 2.0 and 2,800 at steps 1-5 (and 1e-3
+    deviation, as a fraction of assert_close's tolerance, was 0.11, 0.12, 0.87, 2.0 and 2,800 at steps 1-5 (and 1e-3
     after the warm-up epochs, whose random actions leave no such loop)."""
     import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
     import jax
