@@ -215,15 +215,19 @@ def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder:
         key = jax.random.PRNGKey(cfg.scene_seed)
     points, centres, quats = jax.vmap(lambda k: _placement(k, cfg, start_ee))(jax.random.split(key, cfg.candidates))
     offsets = jnp.asarray(surface_offsets(cfg.box_half_size, 98))  # a denser grid for the base check
+    arm = jnp.concatenate([link_points, start_ee[None]])
+    start_reach = jnp.linalg.norm(start_ee - shoulder)
 
     def valid(point, centre, quat):
-        hits = segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size) | (not cfg.line_blocked)
-        arm = jnp.concatenate([link_points, start_ee[None]])
         clear = box_distance(arm, centre, quat, cfg.box_half_size).min() > cfg.clearance
         reach = jnp.linalg.norm(point - shoulder) <= cfg.reach_radius
         outside_base = jnp.abs(surface_points(centre, quat, offsets)).max(axis=1).min() > base_half + 0.05
-        beyond = (jnp.linalg.norm(centre - shoulder) > jnp.linalg.norm(start_ee - shoulder)) | (not cfg.box_beyond_ee)
-        return hits & clear & reach & outside_base & beyond
+        ok = clear & reach & outside_base
+        if cfg.line_blocked:
+            ok &= segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size)
+        if cfg.box_beyond_ee:
+            ok &= jnp.linalg.norm(centre - shoulder) > start_reach
+        return ok
 
     ok = jax.vmap(valid)(points, centres, quats)
     i = jnp.argmax(ok)
