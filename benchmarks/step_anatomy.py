@@ -50,24 +50,18 @@ def main():
     a = p.parse_args()
     robot = model.load(model.ModelConfig(integrator=a.integrator))
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
-    precision = env.cfg.physics_precision
 
+    def precise(fn):
+        """`fn` under EnvConfig.physics_precision, as env.step and env.reset apply it."""
+        def wrapped(*args):
+            with jax.default_matmul_precision(env.cfg.physics_precision):
+                return fn(*args)
+        return wrapped
+
+    @precise
     def control_period(state):
-        with jax.default_matmul_precision(precision):
-            g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
-            return C.control_period(robot, env.ctrl_cfg, state.ctrl, state.data, g_ee, jnp.zeros(6), env.substeps)
-
-    def gradient(state):
-        with jax.default_matmul_precision(precision):
-            return K.manipulability_and_gradient(robot, state.data)
-
-    def reset_branch(key):
-        with jax.default_matmul_precision(precision):
-            return env._start(key)
-
-    def observation(state):
-        with jax.default_matmul_precision(precision):
-            return env.observe(state.data, state.task)
+        g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
+        return C.control_period(robot, env.ctrl_cfg, state.ctrl, state.data, g_ee, jnp.zeros(6), env.substeps)
 
     keys = jax.random.split(jax.random.PRNGKey(0), a.batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
@@ -76,9 +70,9 @@ def main():
     pieces = {
         "raw physics": (raw_rollout(robot, env.substeps), (raw_data,)),
         "control period": (jax.jit(jax.vmap(control_period)), (state,)),
-        "gradient": (jax.jit(jax.vmap(gradient)), (state,)),
-        "reset branch": (jax.jit(jax.vmap(reset_branch)), (keys,)),
-        "observation": (jax.jit(jax.vmap(observation)), (state,)),
+        "gradient": (jax.jit(jax.vmap(precise(lambda s: K.manipulability_and_gradient(robot, s.data)))), (state,)),
+        "reset branch": (jax.jit(jax.vmap(precise(env._start))), (keys,)),
+        "observation": (jax.jit(jax.vmap(precise(lambda s: env.observe(s.data, s.task)))), (state,)),
         "env.step": (jax.jit(jax.vmap(env.step)), (state, actions)),
     }
     sizes = {name: equations(jax.make_jaxpr(fn)(*args).jaxpr) for name, (fn, args) in pieces.items()}
