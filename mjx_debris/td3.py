@@ -62,6 +62,10 @@ class TD3Config:
     # beta * mean|Q| * mean ||mu(s) - a||^2 over the minibatch rows from B_p whose episode ended in a capture
     # (self-imitation; mean|Q| of eq. (41)'s critic term, not differentiated, as in TD3+BC); 0: eq. (41) alone
     imitation_weight: float = 0.0
+    # with imitation_weight: clone the planner's action stored with every task-2 transition (`planner.detour` at
+    # the stored state, noise-free; DAgger-style labels of the actor's own states, Ross et al. 2011) on all rows
+    # of the minibatch, instead of the stored actions of captured episodes
+    imitate_planner: bool = False
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""
@@ -92,6 +96,8 @@ class TD3Config:
                 out.append(f"td3.{name}={value}: must be a tuple of positive integers")
         if not self.imitation_weight >= 0:
             out.append(f"td3.imitation_weight={self.imitation_weight}: must be >= 0")
+        if self.imitate_planner and not self.imitation_weight > 0:
+            out.append("td3.imitate_planner=True: needs td3.imitation_weight > 0")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             out.append(f"td3.max_grad_norm={self.max_grad_norm}: must be None or > 0")
         return out
@@ -113,6 +119,7 @@ class Transition:
     next_obs_c: jnp.ndarray
     next_obs_o: jnp.ndarray
     discount: jnp.ndarray  # (...,) 0 if terminated else 1
+    expert_action: jnp.ndarray | None = None  # (..., 6) the planner's action at s (`TD3Config.imitate_planner`)
 
 
 @struct.dataclass
@@ -313,7 +320,8 @@ def update(
     `lax.cond` on the step counter; a caller that knows the phase passes update_actor=True/False instead
     (static: under vmap a cond would run both branches). If any loss, objective or gradient is non-finite,
     the whole step is discarded: only step and skipped_updates advance. imitate, (batch,) bool, marks the rows
-    whose actions the task-2 actor also imitates with config.imitation_weight (`replay.sample_mixed`).
+    whose actions the task-2 actor also imitates with config.imitation_weight (`replay.sample_mixed`): their
+    batch.expert_action where the batch holds one, else batch.action.
 
     Metrics (float32 scalars): capture_critic_loss and capture_q (for a frozen pair: its TD loss and mean Q
     under the current policy's targets), obstacle_critic_loss and obstacle_q (when use_obstacle),
@@ -348,7 +356,8 @@ def update(
         q = config.alpha_c * q_c + config.alpha_o * q_o
         if not (config.imitation_weight and imitate is not None):
             return jnp.mean(q)
-        gap = jnp.sum((action - batch.action) ** 2, axis=-1)
+        target = batch.action if batch.expert_action is None else batch.expert_action
+        gap = jnp.sum((action - target) ** 2, axis=-1)
         cloning = jnp.sum(jnp.where(imitate, gap, 0.0)) / jnp.maximum(jnp.sum(imitate), 1)
         return jnp.mean(q) - config.imitation_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * cloning
 

@@ -1,5 +1,5 @@
 """train.task2_demo_epochs: after the warmup, task 2's first epochs act with the detour planner (plus exploration
-noise), and the actor acts after them. The planner stays finite inside the box, where it steers along the
+noise), and the actor acts after them; with td3.imitate_planner every stored transition holds the planner's action. The planner stays finite inside the box, where it steers along the
 gradient of tasks.box_distance (checked against finite differences)."""
 
 import dataclasses
@@ -14,7 +14,7 @@ from mjx_debris import tasks as T
 
 S = config.SMOKE
 CFG = dataclasses.replace(
-    S, env=dataclasses.replace(S.env, episode_steps=5), td3=dataclasses.replace(S.td3, exploration_noise=0.0),
+    S, env=dataclasses.replace(S.env, episode_steps=5), td3=dataclasses.replace(S.td3, exploration_noise=0.0, imitation_weight=1.0, imitate_planner=True),
     replay=dataclasses.replace(S.replay, capacity_per_env=20),
     train=dataclasses.replace(S.train, seeds=1, num_envs=4, warmup_epochs=1, task2_demo_epochs=3))
 
@@ -27,14 +27,17 @@ def test_demo_epochs_act_with_the_detour_planner_then_the_actor():
     detour = jax.jit(jax.vmap(planner.detour(task.env)))
     actor = td3.act(carry.agent, carry.env.obs_c, carry.env.obs_o, jax.random.PRNGKey(0), 0.0, use_obstacle=True)
 
+    planned = np.asarray(detour(carry.env))
+    assert np.abs(planned[:, :3]).max() > 0.1  # the planner moves the ee at these starts
+
     def stored_action(epoch):
         c, _ = step(carry.replace(epoch=jnp.asarray(epoch, jnp.int32)), None)
-        return np.asarray(c.buffer.data.action[int(carry.buffer.ptr), :])  # (num_envs, 6): this step's row
+        row = int(carry.buffer.ptr)  # this step's row: (num_envs, 6)
+        np.testing.assert_allclose(c.buffer.data.expert_action[row], np.clip(planned, -1, 1), atol=1e-6)
+        return np.asarray(c.buffer.data.action[row])
 
     warm = stored_action(0)
     assert np.all(np.abs(warm) <= 1) and not np.allclose(warm, np.asarray(actor))  # uniform random
-    planned = np.asarray(detour(carry.env))
-    assert np.abs(planned[:, :3]).max() > 0.1  # the planner moves the ee at these starts
     for epoch in (1, 3):  # the demo epochs: warmup_epochs <= epoch < warmup_epochs + task2_demo_epochs
         np.testing.assert_allclose(stored_action(epoch), planned, atol=1e-6)  # (two programs: rounding)
     np.testing.assert_allclose(stored_action(4), np.asarray(actor), atol=1e-6)

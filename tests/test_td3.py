@@ -278,6 +278,7 @@ def test_obstacle_critics_see_s_c_only_when_asked(task1_run, sees_c):
         ("obstacle_hidden", [600], "td3.obstacle_hidden=[600]: must be a tuple of positive integers"),
         ("max_grad_norm", 0.0, "td3.max_grad_norm=0.0: must be None or > 0"),
         ("imitation_weight", -0.5, "td3.imitation_weight=-0.5: must be >= 0"),
+        ("imitate_planner", True, "td3.imitate_planner=True: needs td3.imitation_weight > 0"),
     ],
 )
 def test_config_problems_single_fields(field, value, line):
@@ -343,3 +344,13 @@ def test_imitation_pulls_the_actor_to_the_marked_actions_only(task1_run):
     none_marked, _ = step(start, batch, key, imitate=jnp.zeros(N, bool), **flags)
     for a, b in zip(leaves(none_marked), leaves(step(start, batch, key, **plain)[0]), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+    # td3.imitate_planner: with planner labels in the batch, mu(s) goes to the label, not to the executed action
+    labels = jnp.asarray(np.random.default_rng(6).uniform(-1, 1, (N, ACT)), jnp.float32)
+    labelled, state = batch.replace(expert_action=labels), start
+    for _ in range(200):
+        state, _ = step(state, labelled, key, imitate=jnp.ones(N, bool), **flags)
+    mu = act(state, batch.obs_c, batch.obs_o, key, 0.0, use_obstacle=True)
+    to_label = np.asarray(jnp.sum((mu - labels) ** 2, axis=-1))
+    to_action = np.asarray(jnp.sum((mu - batch.action) ** 2, axis=-1))
+    assert to_label.mean() < 0.1 * before.mean() and to_action.mean() > 0.5 * before.mean()
