@@ -44,7 +44,8 @@ class Task:
         self.mesh = sharding.make_mesh() if mesh is None else mesh
         self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
         self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
-        self.demonstrator = planner.detour(self.env) if task == 2 else None  # demo epochs; labels (imitate_planner)
+        self.demonstrator = planner.detour(self.env) if task == 2 else None  # acts in train.task2_demo_epochs
+        self.labelled = task == 2 and cfg.td3.imitate_planner  # transitions carry the demonstrator's action
         episodes = cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes  # per seed, all its envs
         self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))
         self.update_blocks = cfg.train.updates_per_epoch // cfg.td3.policy_delay  # learn_step calls per epoch
@@ -69,7 +70,7 @@ class Task:
             obs_c=env_state.obs_c[0], obs_o=self._stored_obs_o(env_state.obs_o[0]), action=jnp.zeros(ACTION_DIM),
             reward_c=jnp.zeros(()), reward_o=jnp.zeros(()), next_obs_c=env_state.obs_c[0],
             next_obs_o=self._stored_obs_o(env_state.obs_o[0]), discount=jnp.zeros(()),
-            expert_action=jnp.zeros(ACTION_DIM) if self.task == 2 and self.cfg.td3.imitate_planner else None)
+            expert_action=jnp.zeros(ACTION_DIM) if self.labelled else None)
         slots = replay.episode_slots(self.cfg.replay, self.cfg.train.steps_per_epoch)  # ranked once per epoch
         buffer, priority, per = replay.init(self.cfg.replay, example, num_envs, slots)
         return Carry(agent=agent, env=env_state, buffer=buffer, priority=priority, per=per,
@@ -82,8 +83,7 @@ class Task:
         policy = td3.act(c.agent, c.env.obs_c, c.env.obs_o, k_act, cfg.td3.exploration_noise,
                          use_obstacle=self.task == 2)
         random = jax.random.uniform(k_rand, (num_envs, ACTION_DIM), minval=-1.0, maxval=1.0)
-        labelled = self.task == 2 and cfg.td3.imitate_planner
-        if self.task == 2 and (cfg.train.task2_demo_epochs or labelled):
+        if self.task == 2 and (cfg.train.task2_demo_epochs or self.labelled):
             planned = jax.vmap(self.demonstrator)(c.env)
         if self.task == 2 and cfg.train.task2_demo_epochs:
             k_demo = jax.random.fold_in(k_rand, 1)  # (a split would change the default run's draws)
@@ -96,7 +96,7 @@ class Task:
             obs_c=c.env.obs_c, obs_o=self._stored_obs_o(c.env.obs_o), action=action, reward_c=s.reward_c,
             reward_o=s.reward_o, next_obs_c=s.final_obs_c, next_obs_o=self._stored_obs_o(s.final_obs_o),
             discount=1.0 - s.terminated.astype(jnp.float32),
-            expert_action=jnp.clip(planned, -1.0, 1.0) if labelled else None)
+            expert_action=jnp.clip(planned, -1.0, 1.0) if self.labelled else None)
         buffer = replay.add_uniform(c.buffer, transition, c.episode_id)
         done = s.terminated | s.truncated
         per = c.per
@@ -127,7 +127,7 @@ class Task:
                 batch, imitate = replay.sample_uniform(c.buffer, k_sample, n), None
             else:
                 batch, won = replay.sample_mixed(c.buffer, c.priority, c.per, k_sample, n)
-                imitate = jnp.ones(n, bool) if self.cfg.td3.imitate_planner else won  # the planner labels every row
+                imitate = jnp.ones(n, bool) if self.labelled else won  # the planner labels every row
             agent, metrics = td3.update(agent, batch, k_update, self.cfg.td3,
                                         train_capture=self.task == 1 or self.cfg.td3.capture_learns_in_task2,
                                         use_obstacle=self.task == 2, update_actor=i == delay - 1,

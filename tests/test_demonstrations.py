@@ -1,6 +1,7 @@
 """train.task2_demo_epochs: after the warmup, task 2's first epochs act with the detour planner (plus exploration
-noise), and the actor acts after them; with td3.imitate_planner every stored transition holds the planner's action. The planner stays finite inside the box, where it steers along the
-gradient of tasks.box_distance (checked against finite differences)."""
+noise), and the actor acts after them; with td3.imitate_planner every stored transition holds the planner's action.
+The planner stays finite inside the box, where it steers along the gradient of tasks.box_distance (checked against
+finite differences)."""
 
 import dataclasses
 
@@ -14,7 +15,8 @@ from mjx_debris import tasks as T
 
 S = config.SMOKE
 CFG = dataclasses.replace(
-    S, env=dataclasses.replace(S.env, episode_steps=5), td3=dataclasses.replace(S.td3, exploration_noise=0.0, imitation_weight=1.0, imitate_planner=True),
+    S, env=dataclasses.replace(S.env, episode_steps=5),
+    td3=dataclasses.replace(S.td3, exploration_noise=0.0, imitation_weight=1.0, imitate_planner=True),
     replay=dataclasses.replace(S.replay, capacity_per_env=20),
     train=dataclasses.replace(S.train, seeds=1, num_envs=4, warmup_epochs=1, task2_demo_epochs=3))
 
