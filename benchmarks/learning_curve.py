@@ -39,10 +39,11 @@ def main():
                                   warmup_epochs=4))
     task = training.Task(cfg, model.load(cfg.model), 1)
     carry = training.init_seeds(task, jax.random.PRNGKey(0))
-    run = jax.jit(lambda agent: evaluate.rollout(agent, task.env, 32, jax.random.PRNGKey(1), cfg.env.episode_steps))
+    run = jax.jit(lambda agents: evaluate.rollout(agents, task.env, 32, jax.random.PRNGKey(1)[None],
+                                                  cfg.env.episode_steps))
 
     def evaluation(epoch):
-        report = evaluate.summarize(jax.device_get(run(jax.tree.map(lambda x: x[0], carry.agent))),
+        report = evaluate.summarize(jax.tree.map(lambda x: x[:, 0], jax.device_get(run(carry.agent))),
                                     cfg.env.control_period, 1)
         row = {"epoch": epoch} | {k: report[k] for k in KEYS}
         print(" ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()), flush=True)

@@ -70,20 +70,24 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
     return cfg, meta["task"], step, carry.agent
 
 
-def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array, steps: int,
+def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Array, steps: int,
             poses: bool = False, noise: float | jnp.ndarray = 0.0):
-    """`episodes` episodes of one seed's policy, per-env first episode: deterministic at noise 0, else with
-    exploration noise eps_1 ~ N(0, noise^2) on every action as in training (`td3.act`).
+    """`episodes` episodes of each seed's policy (`agents` and `keys` stacked along a leading seed axis), per-env
+    first episode: deterministic at noise 0, else with exploration noise eps_1 ~ N(0, noise^2) on every action as
+    in training (`td3.act`). Returns time-major records (steps, seeds, episodes, ...).
 
     With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
+    The seed axis is vmapped inside the scan: a scan under a seed vmap would trace the env step twice (the
+    batching fixpoint of its partly unbatched carry), which took a fifth of eval.py's tracing.
     """
     use_obstacle = env.task == 2
-    k_noise = jax.random.fold_in(key, 1)  # the starts keep split(key, episodes), as before noise existed
+    k_noise = jax.vmap(jax.random.fold_in, (0, None))(keys, 1)  # the starts keep split(key, episodes)
+    act = jax.vmap(lambda a, obs_c, obs_o, k: td3.act(a, obs_c, obs_o, k, noise, use_obstacle))
 
     def body(carry, t):
         state, active = carry
-        action = td3.act(agent, state.obs_c, state.obs_o, jax.random.fold_in(k_noise, t), noise, use_obstacle)
-        new = jax.vmap(env.step)(state, action)
+        action = act(agents, state.obs_c, state.obs_o, jax.vmap(jax.random.fold_in, (0, None))(k_noise, t))
+        new = jax.vmap(jax.vmap(env.step))(state, action)
         done = new.terminated | new.truncated
         m = new.metrics
         record = {"active": active, "done": done & active, "success": new.final["success"],
@@ -96,8 +100,8 @@ def rollout(agent: td3.TD3State, env: env_lib.Env, episodes: int, key: jax.Array
             record.update(qpos=state.data.qpos, mocap_pos=state.data.mocap_pos, mocap_quat=state.data.mocap_quat)
         return (new, active & ~done), record
 
-    state = jax.vmap(env.reset)(jax.random.split(key, episodes))
-    _, rec = jax.lax.scan(body, (state, jnp.ones(episodes, bool)), jnp.arange(steps))
+    state = jax.vmap(lambda key: jax.vmap(env.reset)(jax.random.split(key, episodes)))(keys)
+    _, rec = jax.lax.scan(body, (state, jnp.ones((keys.shape[0], episodes), bool)), jnp.arange(steps))
     return rec
 
 
@@ -161,16 +165,17 @@ def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, sce
     env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
     seeds = jax.tree.leaves(agents)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
-    run = jax.jit(jax.vmap(lambda a, k, n: rollout(a, env, episodes, k, ecfg.env.episode_steps,
-                                                    poses=video is not None, noise=n), in_axes=(0, 0, None)))
+    run = jax.jit(lambda a, k, n: rollout(a, env, episodes, k, ecfg.env.episode_steps, poses=video is not None,
+                                          noise=n))
     recs = jax.device_get(run(agents, keys, jnp.float32(noise)))
-    per_seed = [summarize(jax.tree.map(lambda x: x[s], recs), ecfg.env.control_period, task) for s in range(seeds)]
+    per_seed = [summarize(jax.tree.map(lambda x: x[:, s], recs), ecfg.env.control_period, task)
+                for s in range(seeds)]
     overall = {k: (float(np.mean([p[k] for p in per_seed if p[k] is not None]))
                    if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
     overall["episodes"] = episodes * seeds
     report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "noise": noise,
               "per_seed": per_seed, "overall": overall}
     if video is not None:
-        poses = episode_poses(jax.tree.map(lambda x: x[0], recs), video_episodes)
+        poses = episode_poses(jax.tree.map(lambda x: x[:, 0], recs), video_episodes)
         report["video"] = str(video_lib.render(video, robot, *poses, fps=1.0 / ecfg.env.control_period))
     return report

@@ -10,6 +10,7 @@ import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -34,6 +35,10 @@ EPISODES = 32
 # 0.126 m (44 %) with the flags, +6.9 and 0.105 m (53 %) without.
 RETURN_MARGIN = 10.0
 DISTANCE_CUT = 0.3
+# The 300 epochs run more than they compile, so their program alone is compiled with XLA's optimisation (level 2)
+# instead of the suite's fast-compile flags (tests/conftest.py). 2-core AMD EPYC, 2026-12-18: 95 s of compiling and
+# 0.30 s an epoch against 77 s and 0.75 s; the file alone took 285 s against 372 s; -11.7 and 0.138 m (a 38 % cut).
+OPTIMIZED = {"xla_backend_optimization_level": 2, "xla_llvm_disable_expensive_passes": False}
 
 
 @pytest.fixture(scope="module")
@@ -41,15 +46,17 @@ def trained():
     robot = model.load(CFG.model)
     task = training.Task(CFG, robot, 1)
     carry = training.init_seeds(task, jax.random.PRNGKey(0))
-    untrained = jax.tree.map(lambda x: x[0], carry.agent)
+    untrained = jax.tree.map(jnp.copy, carry.agent)  # epoch_fn donates the carry
+    epoch_fn = task.epoch_fn.lower(carry).compile(compiler_options=OPTIMIZED)
     history = []
     for _ in range(EPOCHS):
-        carry, metrics = task.epoch_fn(carry)
+        carry, metrics = epoch_fn(carry)
         history.append(jax.device_get(metrics))
-    run = jax.jit(lambda agent: evaluate.rollout(agent, task.env, EPISODES, jax.random.PRNGKey(1),
-                                                 CFG.env.episode_steps))
-    ret = lambda agent: evaluate.summarize(jax.device_get(run(agent)), CFG.env.control_period, 1)  # noqa: E731
-    return ret(untrained), ret(jax.tree.map(lambda x: x[0], carry.agent)), history
+    run = jax.jit(lambda agents: evaluate.rollout(agents, task.env, EPISODES, jax.random.PRNGKey(1)[None],
+                                                  CFG.env.episode_steps))
+    ret = lambda agents: evaluate.summarize(jax.tree.map(lambda x: x[:, 0], jax.device_get(run(agents))),  # noqa: E731
+                                            CFG.env.control_period, 1)
+    return ret(untrained), ret(carry.agent), history
 
 
 def test_task1_return_improves_over_random(trained):
