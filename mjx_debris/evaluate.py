@@ -78,7 +78,7 @@ def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Arr
 
     With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
     The seed axis is vmapped inside the scan: a scan under a seed vmap would trace the env step twice (the
-    batching fixpoint of its partly unbatched carry), which took a fifth of eval.py's tracing.
+    batching fixpoint of its partly unbatched carry): a fifth of the rollout's trace and lowering.
     """
     use_obstacle = env.task == 2
     k_noise = jax.vmap(jax.random.fold_in, (0, None))(keys, 1)  # the starts keep split(key, episodes)
