@@ -78,15 +78,16 @@ def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Arr
 
     With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
     The seed axis is vmapped inside the scan: a scan under a seed vmap would trace the env step twice (the
-    batching fixpoint of its partly unbatched carry): a fifth of the rollout's trace and lowering.
+    batching fixpoint of its partly unbatched carry).
     """
     use_obstacle = env.task == 2
-    k_noise = jax.vmap(jax.random.fold_in, (0, None))(keys, 1)  # the starts keep split(key, episodes)
+    fold_in = jax.vmap(jax.random.fold_in, (0, None))  # each seed's key with one shared number
+    k_noise = fold_in(keys, 1)  # the starts keep split(key, episodes)
     act = jax.vmap(lambda a, obs_c, obs_o, k: td3.act(a, obs_c, obs_o, k, noise, use_obstacle))
 
     def body(carry, t):
         state, active = carry
-        action = act(agents, state.obs_c, state.obs_o, jax.vmap(jax.random.fold_in, (0, None))(k_noise, t))
+        action = act(agents, state.obs_c, state.obs_o, fold_in(k_noise, t))
         new = jax.vmap(jax.vmap(env.step))(state, action)
         done = new.terminated | new.truncated
         m = new.metrics
