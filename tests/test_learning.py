@@ -36,8 +36,8 @@ EPISODES = 32
 RETURN_MARGIN = 10.0
 DISTANCE_CUT = 0.3
 # The 300 epochs run more than they compile, so their program alone is compiled with XLA's optimisation (level 2)
-# instead of the suite's fast-compile flags (tests/conftest.py). 2-core AMD EPYC, 2026-12-18: 95 s of compiling and
-# 0.30 s an epoch against 77 s and 0.75 s; the file alone took 285 s against 372 s; -11.7 and 0.138 m (a 38 % cut).
+# instead of the suite's fast-compile flags (tests/conftest.py). 2-core AMD EPYC, 2026-12-18, `python -m pytest -q -s
+# tests/test_learning.py`: 285 s against 372 s; -11.7 and 0.224 -> 0.138 m (a 38 % cut) against -13.1 and 0.126 m.
 OPTIMIZED = {"xla_backend_optimization_level": 2, "xla_llvm_disable_expensive_passes": False}
 
 
