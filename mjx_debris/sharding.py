@@ -8,6 +8,7 @@ along its num_envs axis; everything else is replicated:
     per's per-env rings and counters (seeds, num_envs, ...)                    split on axis 1
     episode_id                       (seeds, num_envs)                         split on axis 1
     agent, priority (B_p, one flat ring), buffer.ptr/size, per.psi/lam, epoch, key: replicated
+    leaves with a zero in their shape (MJX's empty fields, task 1's stored s_o):   replicated
 
 Only the layout of the carry at the edges of each jit is fixed (`constrain`); XLA's SPMD partitioner (GSPMD)
 partitions everything in between and inserts the communication. In the compiled epoch that is (4 CPU devices,
@@ -42,8 +43,10 @@ def problems(num_envs: int, mesh: Mesh) -> list[str]:
 
 
 def _split(tree, axis: int):
-    """The spec of every leaf of `tree` split over the mesh along `axis`."""
-    return jax.tree.map(lambda _: PartitionSpec(*[None] * axis, AXIS), tree)
+    """The spec of every leaf of `tree` split over the mesh along `axis`; an empty leaf (a zero in its shape, e.g.
+    task 1's stored s_o) is replicated, the layout jit gives it on output, so that a function compiled for these
+    specs accepts its own outputs."""
+    return jax.tree.map(lambda x: PartitionSpec(*[None] * axis, AXIS) if 0 not in x.shape else PartitionSpec(), tree)
 
 
 def carry_specs(carry):

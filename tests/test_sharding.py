@@ -1,5 +1,6 @@
-"""Data-parallel training (issue #9) on 4 fake CPU devices: a task-1 run whose envs are split over 4 devices gives
-the parameters, buffers and metrics of the same run on 1 device, and its actor takes the same actions; each
+"""Data-parallel training (issue #9) on 4 fake CPU devices: a task-1 run whose envs are split over 4 devices, its
+epoch compiled ahead of time as train.py compiles it, gives the parameters, buffers and metrics of the same run on
+1 device, and its actor takes the same actions; each
 device holds a quarter of the envs and of the replay buffer; num_envs that does not split evenly is one line from
 run.validate.
 
@@ -97,14 +98,18 @@ def main():
 
     robot = model.load(cfg.model)
     tasks = {n: training.Task(cfg, robot, 1, mesh) for n, mesh in meshes.items()}
+    # compiled ahead of time for abstract_seeds' shapes and shardings, as train.py does (run.CompileAhead): such a
+    # program refuses arguments laid out otherwise, and here it takes init_seeds' carry, its own outputs and
+    # device_put copies
+    epoch_fns = {n: task.epoch_fn.lower(training.abstract_seeds(task)).compile() for n, task in tasks.items()}
     carry = training.init_seeds(tasks[DEVICES], jax.random.PRNGKey(0))
     check_split(carry, DEVICES)
     # Through the host: a copy that shares no buffer with `carry` (each epoch donates its carry).
     carries = {1: jax.device_put(jax.device_get(carry), sharding.carry_shardings(carry, meshes[1])), DEVICES: carry}
     metrics = {}
-    for n, task in tasks.items():
+    for n, epoch_fn in epoch_fns.items():
         for _ in range(cfg.train.warmup_epochs):
-            carries[n], metrics[n] = task.epoch_fn(carries[n])
+            carries[n], metrics[n] = epoch_fn(carries[n])
     check_split(carries[DEVICES], DEVICES)
     for part in ("agent", "buffer", "env"):
         assert_close(getattr(carries[1], part), getattr(carries[DEVICES], part), part)
@@ -113,8 +118,8 @@ def main():
     shared = jax.device_get(carries[1])
     first_slot = int(shared.buffer.ptr[0])
     first_step = {}
-    for n, task in tasks.items():
-        acted, _ = task.epoch_fn(jax.device_put(shared, sharding.carry_shardings(shared, meshes[n])))
+    for n, epoch_fn in epoch_fns.items():
+        acted, _ = epoch_fn(jax.device_put(shared, sharding.carry_shardings(shared, meshes[n])))
         first_step[n] = jax.tree.map(lambda x: x[:, first_slot], acted.buffer.data)
         assert int(acted.agent.step[0]) == (cfg.train.warmup_epochs + 1) * cfg.train.updates_per_epoch
     assert_close(first_step[1], first_step[DEVICES], "first transition of the acting epoch")
