@@ -61,7 +61,8 @@ class Logger:
         self.out = out
         with open(out / "metrics.jsonl", "w") as f:
             f.writelines(json.dumps(h) + "\n" for h in history)
-        self.rows = [row for h in history for row in self._rows(h)]
+        self.rows, self.fields = [], []
+        self._add([row for h in history for row in self._rows(h)])
         self._write_csv()
         try:
             from tensorboardX import SummaryWriter
@@ -75,11 +76,19 @@ class Logger:
         for s in range(seeds):
             yield {k: (v[s] if isinstance(v, list) else v) for k, v in h.items()} | {"seed": s}
 
+    def _add(self, rows: list[dict]) -> bool:
+        """Keep `rows`; True when they bring columns the csv lacks (task 2 adds the obstacle critic's)."""
+        self.rows += rows
+        new = list(dict.fromkeys(k for row in rows for k in row if k not in self.fields))
+        self.fields += new
+        return bool(new)
+
     def _write_csv(self):
+        """The whole csv, one column per field seen so far (empty where a row lacks it)."""
         if not self.rows:
             return
         with open(self.out / "metrics.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(self.rows[0]))
+            w = csv.DictWriter(f, fieldnames=self.fields, restval="")
             w.writeheader()
             w.writerows(self.rows)
 
@@ -87,13 +96,11 @@ class Logger:
         with open(self.out / "metrics.jsonl", "a") as f:
             f.write(json.dumps(h) + "\n")
         new = list(self._rows(h))
-        write_header = not (self.out / "metrics.csv").exists()
-        self.rows += new
-        with open(self.out / "metrics.csv", "a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(new[0]))
-            if write_header:
-                w.writeheader()
-            w.writerows(new)
+        if self._add(new) or not (self.out / "metrics.csv").exists():
+            self._write_csv()
+        else:
+            with open(self.out / "metrics.csv", "a", newline="") as f:
+                csv.DictWriter(f, fieldnames=self.fields, restval="").writerows(new)
         if self.tb is not None:
             for k, v in h.items():
                 value = seed_mean(v) if isinstance(v, list) else float("nan")

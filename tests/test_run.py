@@ -1,6 +1,7 @@
 """train.py and eval.py end to end on a tiny run: outputs, checkpoints, SIGKILL + --resume reproducing an
 uninterrupted run step for step, Ctrl-C, and eval.py's report and errors. Runs share JAX's compilation cache."""
 
+import csv
 import json
 import os
 import pathlib
@@ -55,6 +56,27 @@ def test_run_writes_every_output(finished_run):
     assert len(metric_lines(out)) == EPOCHS
     assert any((out / "tensorboard").iterdir())
     assert "task 2 epoch" in r.stdout and "steps/s" in r.stdout
+
+
+def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
+    """Task-2 epochs bring the obstacle critic's fields: metrics.csv gains their columns (task-1 rows empty there),
+    and a Logger made from that history, as a resume in task 2 makes it, writes the same file."""
+    from mjx_debris import run as run_lib
+
+    task1 = {"episodes": [1, 2], "return_c": [-1.0, -2.0], "task": 1, "epoch": 1, "env_steps": 10}
+    history = [task1, task1 | {"task": 2, "epoch": 2, "obstacle_q": [0.5, 0.25]},
+               task1 | {"task": 2, "epoch": 3, "obstacle_q": [0.75, 1.0]}]
+    logger = run_lib.Logger(tmp_path, [])
+    for h in history:
+        logger.log(h)
+    with open(tmp_path / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert all(None not in row for row in rows)  # no row longer than the header
+    assert [(r["epoch"], r["seed"], r["obstacle_q"]) for r in rows] == [
+        ("1", "0", ""), ("1", "1", ""), ("2", "0", "0.5"), ("2", "1", "0.25"), ("3", "0", "0.75"), ("3", "1", "1.0")]
+    written = (tmp_path / "metrics.csv").read_text()
+    run_lib.Logger(tmp_path, history)
+    assert (tmp_path / "metrics.csv").read_text() == written
 
 
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
