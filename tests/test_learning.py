@@ -2,7 +2,8 @@
 then the trained policy against the untrained one and against uniformly random actions on the same starts.
 
 Deterministic policy returns are measured by `evaluate.rollout` on 32 fixed starts; the random-action
-baseline is the warm-up epochs' episodes (uniform actions) of the same run.
+baseline is the warm-up epochs' episodes (uniform actions) of the same run. The same compiled rollout, with
+exploration noise, checks what eval.py --noise does.
 """
 
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
@@ -52,18 +53,28 @@ def trained():
     for _ in range(EPOCHS):
         carry, metrics = epoch_fn(carry)
         history.append(jax.device_get(metrics))
-    run = jax.jit(lambda agents: evaluate.rollout(agents, task.env, EPISODES, jax.random.PRNGKey(1)[None],
-                                                  CFG.env.episode_steps))
-    ret = lambda agents: evaluate.summarize(jax.tree.map(lambda x: x[:, 0], jax.device_get(run(agents))),  # noqa: E731
-                                            CFG.env.control_period, 1)
-    return ret(untrained), ret(carry.agent), history
+    run = jax.jit(lambda agents, noise: evaluate.rollout(agents, task.env, EPISODES, jax.random.PRNGKey(1)[None],
+                                                         CFG.env.episode_steps, noise=noise))
+    ret = lambda agents, noise=0.0: evaluate.summarize(  # noqa: E731
+        jax.tree.map(lambda x: x[:, 0], jax.device_get(run(agents, jnp.float32(noise)))), CFG.env.control_period, 1)
+    return {"untrained": ret(untrained), "trained": ret(carry.agent), "noisy": ret(carry.agent, 0.1),
+            "programs": run._cache_size(), "history": history}
 
 
 def test_task1_return_improves_over_random(trained):
-    before, after, history = trained
+    before, after, history = trained["untrained"], trained["trained"], trained["history"]
     warmup = [h for h in history[:CFG.train.warmup_epochs] if h["episodes"][0] > 0]
     random_return = np.mean([h["return_c"][0] for h in warmup])
     print(f"random actions {random_return:.2f}, untrained {before['return_c']:.2f}, trained {after['return_c']:.2f}; "
           f"mean distance {before['mean_distance']:.3f} -> {after['mean_distance']:.3f} m")
     assert after["return_c"] > max(random_return, before["return_c"]) + RETURN_MARGIN
     assert after["mean_distance"] < (1.0 - DISTANCE_CUT) * before["mean_distance"]
+
+
+def test_exploration_noise_moves_the_same_starts_elsewhere(trained):
+    """evaluate.rollout with noise 0.1 (eval.py --noise): the trained policy from the same 32 starts ends at other
+    distances than mu(s) alone, through the same compiled rollout."""
+    deterministic, noisy = trained["trained"], trained["noisy"]
+    assert noisy["episodes"] == deterministic["episodes"] == EPISODES
+    assert noisy["mean_final_distance"] != deterministic["mean_final_distance"]
+    assert trained["programs"] == 1  # the noise is a traced argument

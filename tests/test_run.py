@@ -117,20 +117,16 @@ def test_ctrl_c_writes_a_checkpoint_and_prints_the_resume_command(tmp_path, cach
 
 
 def test_eval_reports_json(finished_run, cache_env):
+    """One eval.py run, with exploration noise; that the noise moves the same starts elsewhere through the same
+    compiled rollout is tests/test_learning.py's (in-process: another eval.py process would trace it all again)."""
     out, _ = finished_run
-    r = run("eval.py", str(out), "--episodes", "4", env=cache_env)
+    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", env=cache_env)
     assert r.returncode == 0, r.stderr[-3000:]
     last = json.loads(r.stdout.strip().splitlines()[-1])
-    assert last["episodes"] == 4 and last["task"] == 2
+    assert last["episodes"] == 4 and last["task"] == 2 and last["noise"] == 0.1
     assert 0 <= last["success_rate"] <= 1 and 0 <= last["collision_rate"] <= 1 and last["mean_final_distance"] > 0
     report = json.loads((out / "eval_train.json").read_text())
-    assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"] and report["noise"] == 0.0
-    # with exploration noise (a traced argument: the same compiled rollout) the same starts end elsewhere
-    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", "--report", str(out / "noisy.json"),
-            env=cache_env)
-    assert r.returncode == 0, r.stderr[-3000:]
-    noisy = json.loads(r.stdout.strip().splitlines()[-1])
-    assert noisy["noise"] == 0.1 and noisy["mean_final_distance"] != last["mean_final_distance"]
+    assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"] and report["noise"] == 0.1
 
 
 def snapshot(folder):
