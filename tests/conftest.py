@@ -28,3 +28,10 @@ def pytest_collection_modifyitems(items):
 @pytest.fixture(scope="session")
 def robot():
     return model.load()
+
+
+@pytest.fixture(scope="session")
+def optimized():
+    """compiler_options that give one program XLA's usual optimisation back (undoing FAST_COMPILE), for the few
+    programs that run longer than they compile."""
+    return {"xla_backend_optimization_level": 2, "xla_llvm_disable_expensive_passes": False}

@@ -15,7 +15,7 @@ HOME = np.array([0.0, 0.7, 0.0, -1.4, 0.0, 0.9, 0.0])  # elbow bent, a dexterous
 BATCH, SUBSTEPS, PERIODS = 32, 20, 40  # 40 control periods of 0.1 s = 4 s per rollout call
 
 
-def make_rollout(robot, cfg):
+def make_rollout(robot, cfg, compiler_options=None):
     """Rollout of PERIODS control periods toward a target moving at constant world velocity."""
 
     def run(d, state, target_pos, target_quat, target_vel, t0):
@@ -32,7 +32,7 @@ def make_rollout(robot, cfg):
         (d, state), info = jax.lax.scan(period, (d, state), jnp.arange(PERIODS))
         return d, state, jax.tree.map(lambda x: x.reshape(-1), info)  # (PERIODS * SUBSTEPS,)
 
-    compiled = jax.jit(jax.vmap(run))
+    compiled = jax.jit(jax.vmap(run), compiler_options=compiler_options)
     rollout = lambda *args: compiled(*committed(args))  # noqa: E731
     rollout.compiles = compiled._cache_size  # programs compiled so far
     return rollout
@@ -45,11 +45,13 @@ def committed(tree):
 
 
 @pytest.fixture(scope="module")
-def setup(robot):
+def setup(robot, optimized):
+    """The starts, and the rollout that the tests call 8 times, compiled with XLA's optimisation (conftest's
+    `optimized`): a call then runs in a third of the time (benchmarks/RESULTS.md, "Compile time")."""
     start = jax.jit(jax.vmap(lambda phi: (lambda d: (d, C.init_state(robot, d), C.ee_pose(robot, d).wxyz_xyz,
                                                         K.manipulability(robot, d)))(
         mjx.forward(robot.mjx, model.make_data(robot, phi=phi)))))
-    return start, make_rollout(robot, C.ControllerConfig())
+    return start, make_rollout(robot, C.ControllerConfig(), optimized)
 
 
 def reachable_targets(start, rng):

@@ -36,19 +36,19 @@ EPISODES = 32
 # 0.126 m (44 %) with the flags, +6.9 and 0.105 m (53 %) without.
 RETURN_MARGIN = 10.0
 DISTANCE_CUT = 0.3
-# The 300 epochs run more than they compile, so their program alone is compiled with XLA's optimisation (level 2)
-# instead of the suite's fast-compile flags (tests/conftest.py). 2-core AMD EPYC, 2026-12-18, `python -m pytest -q -s
-# tests/test_learning.py`: 285 s against 372 s; -11.7 and 0.224 -> 0.138 m (a 38 % cut) against -13.1 and 0.126 m.
-OPTIMIZED = {"xla_backend_optimization_level": 2, "xla_llvm_disable_expensive_passes": False}
+# The 300 epochs run more than they compile, so their program alone is compiled with XLA's optimisation (level 2,
+# conftest's `optimized`) instead of the suite's fast-compile flags. 2-core AMD EPYC, 2026-12-18, `python -m pytest
+# -q -s tests/test_learning.py`: 285 s against 372 s; -11.7 and 0.224 -> 0.138 m (a 38 % cut) against -13.1 and
+# 0.126 m.
 
 
 @pytest.fixture(scope="module")
-def trained():
+def trained(optimized):
     robot = model.load(CFG.model)
     task = training.Task(CFG, robot, 1)
     carry = training.init_seeds(task, jax.random.PRNGKey(0))
     untrained = jax.tree.map(jnp.copy, carry.agent)  # epoch_fn donates the carry
-    epoch_fn = task.epoch_fn.lower(carry).compile(compiler_options=OPTIMIZED)
+    epoch_fn = task.epoch_fn.lower(carry).compile(compiler_options=optimized)
     history = []
     for _ in range(EPOCHS):
         carry, metrics = epoch_fn(carry)
