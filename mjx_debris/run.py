@@ -96,7 +96,7 @@ class Logger:
         with open(self.out / "metrics.jsonl", "a") as f:
             f.write(json.dumps(h) + "\n")
         new = list(self._rows(h))
-        if self._add(new) or not (self.out / "metrics.csv").exists():
+        if self._add(new):  # the first rows, or new columns: the whole file with its header
             self._write_csv()
         else:
             with open(self.out / "metrics.csv", "a", newline="") as f:
