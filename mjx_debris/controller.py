@@ -208,18 +208,13 @@ def obstacle_potential(clearance: jnp.ndarray, influence: float) -> jnp.ndarray:
 def obstacle_gradient(robot: Robot, cfg: ControllerConfig, d: mjx.Data, clearances) -> jnp.ndarray:
     """dU_o/dphi (n,) at d, `clearances(frames)` giving the points' distances to the obstacle from the (8, 4, 4)
     joint frames. The base moves with phi as the zero-momentum coupling of eqs. (4)-(5) moves it (first order)."""
-    arm, base_qpos = robot.idx.arm_qpos, robot.idx.base_qpos
-    phi0 = d.qpos[arm]
-    j_bm = K.coupling_jacobian(robot, d)  # linear part in I, angular part in the base frame (MuJoCo's free joint)
-    base = K.base_pose(robot, d.qpos)
+    j_bm = K.coupling_jacobian(robot, d)
 
     def potential(phi):
-        v = j_bm @ (phi - phi0)
-        rot = base.rotation() @ jaxlie.SO3.exp(v[3:])
-        qpos = d.qpos.at[arm].set(phi).at[base_qpos].set(jnp.concatenate([base.translation() + v[:3], rot.wxyz]))
-        return obstacle_potential(clearances(K.forward_kinematics(robot, qpos)), cfg.obstacle_influence)
+        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, d.qpos, j_bm, phi))
+        return obstacle_potential(clearances(frames), cfg.obstacle_influence)
 
-    return jax.grad(potential)(phi0)
+    return jax.grad(potential)(d.qpos[robot.idx.arm_qpos])
 
 
 def refresh_gradient(robot: Robot, state: ControllerState, d: mjx.Data) -> ControllerState:

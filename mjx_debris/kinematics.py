@@ -36,6 +36,16 @@ def forward_kinematics(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
     return jnp.stack(frames)
 
 
+def coupled_qpos(robot: Robot, qpos: jnp.ndarray, j_bm: jnp.ndarray, phi: jnp.ndarray) -> jnp.ndarray:
+    """qpos with the arm at angles phi and the base moved as the zero-momentum coupling of eqs. (4)-(5),
+    V_b = J_bm phidot, moves it from qpos on the way there (first order in phi - phi0)."""
+    v = j_bm @ (phi - qpos[robot.idx.arm_qpos])  # linear part in I, angular part in the base frame (MuJoCo)
+    base = base_pose(robot, qpos)
+    rot = base.rotation() @ jaxlie.SO3.exp(v[3:])
+    return qpos.at[robot.idx.arm_qpos].set(phi).at[robot.idx.base_qpos].set(
+        jnp.concatenate([base.translation() + v[:3], rot.wxyz]))
+
+
 def mass_matrix_blocks(robot: Robot, d: mjx.Data) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
     """Eq. (3): M_b (6, 6), M_bm (6, n), M_m (n, n) in MuJoCo's free-joint coordinates."""
     m = mjx.full_m(robot.mjx, d)

@@ -14,6 +14,11 @@ face.
   The arm point of eq. (33) nearest the box, when within `margin` of it, adds a push of `link_push` times the ee
   speed (scaled by how deep it is) along that point's way out of the box to the ee velocity. It steers the ee
   only and the controller places the links.
+- barrier (detour, on unless `barrier` = 0): the twist is then replaced by the nearest one (least squares) under
+  which no link point's box clearance c falls faster than `barrier` * (c - `safe`), the rates predicted to first
+  order from the link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's
+  particular solution, base coupling included), and the action is scaled rather than clipped, which keeps those
+  bounds. The nullspace motion and the controller's lag are not predicted.
 """
 
 import jax
@@ -25,6 +30,8 @@ from mjx_debris import kinematics as K
 from mjx_debris import tasks
 
 GAIN, MARGIN, LINK_PUSH, TURN = 2.0, 0.12, 2.0, 1.0  # 1/s, m, ee speeds, 1/s: the settings measured in RESULTS.md
+BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the arm's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
+SWEEPS = 100  # passes of Hildreth's method over the barrier's constraints
 
 
 def straight_line(env: E.Env, gain: float = GAIN):
@@ -38,7 +45,59 @@ def straight_line(env: E.Env, gain: float = GAIN):
     return act
 
 
-def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN):
+def arm_jacobians(env: E.Env, d):
+    """The ee Jacobian J (6, n), world [v; w] per arm joint rate with the base moving as the zero-momentum coupling
+    of eqs. (4)-(5) moves it, and the link points of eq. (33), (7 n_L, 3), with their Jacobians (7 n_L, 3, n) of the
+    same kind. `d` holds the position stage of its qpos."""
+    robot = env.robot
+    j_bm = K.coupling_jacobian(robot, d)
+
+    def points_and_pose(phi):
+        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, d.qpos, j_bm, phi))
+        return E.link_points(frames[:, :3, 3], env.cfg.n_l), frames[-1, :3, 3], frames[-1, :3, :3]
+
+    phi = d.qpos[robot.idx.arm_qpos]
+    pts, _, rot = points_and_pose(phi)
+    d_pts, d_ee, d_rot = jax.jacfwd(points_and_pose)(phi)
+    spin = jnp.einsum("abj,cb->jac", d_rot, rot)  # dR/dphi_j R^T, skew (n, 3, 3)
+    jac = jnp.concatenate([d_ee, jnp.stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])], axis=0)
+    return jac, pts, d_pts
+
+
+def barrier_filter(u: jnp.ndarray, rows: jnp.ndarray, bounds: jnp.ndarray) -> jnp.ndarray:
+    """argmin |x - u|^2 subject to rows @ x >= bounds, by Hildreth's dual coordinate ascent (SWEEPS passes)."""
+    norms = jnp.maximum(jnp.sum(rows**2, axis=1), 1e-12)
+
+    def sweep(_, carry):
+        x, dual = carry
+        for k in range(rows.shape[0]):  # unrolled: one device loop iteration per pass
+            new = jnp.maximum(0.0, dual[k] + (bounds[k] - rows[k] @ x) / norms[k])
+            x, dual = x + (new - dual[k]) * rows[k], dual.at[k].set(new)
+        return x, dual
+
+    return jax.lax.fori_loop(0, SWEEPS, sweep, (u, jnp.zeros(rows.shape[0])))[0]
+
+
+def clearance_rates(env: E.Env, d, task: tasks.TaskState):
+    """The box clearances of the link points of eq. (33), (7 n_L,), and their rates per world ee twist [v; w]
+    (7 n_L, 6) when the joints move as J_ee^+ of eq. (7) asks, the controller's particular
+    solution."""
+    jac, pts, d_pts = arm_jacobians(env, d)
+    clear, outward = jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
+        pts, task.debris_pos, task.debris_quat, env.cfg.task.box_half_size)
+    outward = outward / jnp.maximum(jnp.linalg.norm(outward, axis=1, keepdims=True), 1e-9)
+    return clear, jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac))
+
+
+def barrier_twist(env: E.Env, d, task: tasks.TaskState, twist: jnp.ndarray, rate: float, safe: float):
+    """The world ee twist nearest `twist` under which no arm point's clearance c falls faster than rate (c - safe)
+    (a discrete control barrier on the box), to first order."""
+    clear, rows = clearance_rates(env, d, task)
+    return barrier_filter(twist, rows, -rate * (clear - safe))
+
+
+def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN,
+           barrier: float = BARRIER, safe: float = SAFE):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
@@ -64,7 +123,13 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
         push = link_push * speed * jnp.clip((margin - link_clear[i]) / margin, 0.0, 1.0)
         velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
         spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
-        return jnp.concatenate([jnp.clip(ee[:3, :3].T @ velocity / env.cfg.max_linear_twist, -1.0, 1.0),
-                                jnp.clip(ee[:3, :3].T @ spin / env.cfg.max_angular_twist, -1.0, 1.0)])
+        if barrier > 0:
+            twist = barrier_twist(env, state.data, t, jnp.concatenate([velocity, spin]), barrier, safe)
+            velocity, spin = twist[:3], twist[3:]
+        action = jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
+                                  ee[:3, :3].T @ spin / env.cfg.max_angular_twist])
+        if barrier > 0:  # scaled, not clipped per axis: a shorter twist of the same direction keeps the barrier
+            return action / jnp.maximum(1.0, jnp.max(jnp.abs(action)))
+        return jnp.clip(action, -1.0, 1.0)
 
     return act
