@@ -1,9 +1,9 @@
 """Scripted baselines: steer the ee straight at the capture point, or round the debris box, one episode per env.
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
-       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--preset paper] [--face-angle LOW HIGH] [--clearance M]
-       [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line] [--box-beyond-ee] [--workspace-radius M]
-       [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
+       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--preset paper]
+       [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
+       [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.

@@ -17,8 +17,8 @@ face.
 - barrier (detour, on unless `barrier` = 0): the twist is then replaced by the nearest one (least squares) under
   which no link point's box clearance c falls faster than `barrier` * (c - `safe`), the rates predicted to first
   order from the link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's
-  particular solution, base coupling included), and the action is scaled rather than clipped, which keeps those
-  bounds. The nullspace motion and the controller's lag are not predicted.
+  particular solution, base coupling included), and the action is scaled rather than clipped, which keeps the
+  bounds of the points farther than `safe`. The nullspace motion and the controller's lag are not predicted.
 """
 
 import jax
@@ -80,8 +80,7 @@ def barrier_filter(u: jnp.ndarray, rows: jnp.ndarray, bounds: jnp.ndarray) -> jn
 
 def clearance_rates(env: E.Env, d, task: tasks.TaskState):
     """The box clearances of the link points of eq. (33), (7 n_L,), and their rates per world ee twist [v; w]
-    (7 n_L, 6) when the joints move as J_ee^+ of eq. (7) asks, the controller's particular
-    solution."""
+    (7 n_L, 6) when the joints move as J_ee^+ of eq. (7) asks, the controller's particular solution."""
     jac, pts, d_pts = arm_jacobians(env, d)
     clear, outward = jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
         pts, task.debris_pos, task.debris_quat, env.cfg.task.box_half_size)
@@ -128,7 +127,7 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
             velocity, spin = twist[:3], twist[3:]
         action = jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
                                   ee[:3, :3].T @ spin / env.cfg.max_angular_twist])
-        if barrier > 0:  # scaled, not clipped per axis: a shorter twist of the same direction keeps the barrier
+        if barrier > 0:  # scaled, not clipped per axis: the same direction, shorter, keeps bounds <= 0
             return action / jnp.maximum(1.0, jnp.max(jnp.abs(action)))
         return jnp.clip(action, -1.0, 1.0)
 
