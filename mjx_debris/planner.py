@@ -47,21 +47,20 @@ def straight_line(env: E.Env, gain: float = GAIN):
 
 def arm_jacobians(env: E.Env, d):
     """The ee Jacobian J (6, n), world [v; w] per arm joint rate with the base moving as the zero-momentum coupling
-    of eqs. (4)-(5) moves it, and the link points of eq. (33), (7 n_L, 3), with their Jacobians (7 n_L, 3, n) of the
-    same kind. `d` holds the position stage of its qpos."""
+    of eqs. (4)-(5) moves it, and the Jacobians (7 n_L, 3, n) of the link points of eq. (33) of the same kind.
+    `d` holds the position stage of its qpos."""
     robot = env.robot
     j_bm = K.coupling_jacobian(robot, d)
 
     def points_and_pose(phi):
         frames = K.forward_kinematics(robot, K.coupled_qpos(robot, d.qpos, j_bm, phi))
-        return E.link_points(frames[:, :3, 3], env.cfg.n_l), frames[-1, :3, 3], frames[-1, :3, :3]
+        rot = frames[-1, :3, :3]
+        return (E.link_points(frames[:, :3, 3], env.cfg.n_l), frames[-1, :3, 3], rot), rot
 
-    phi = d.qpos[robot.idx.arm_qpos]
-    pts, _, rot = points_and_pose(phi)
-    d_pts, d_ee, d_rot = jax.jacfwd(points_and_pose)(phi)
+    (d_pts, d_ee, d_rot), rot = jax.jacfwd(points_and_pose, has_aux=True)(d.qpos[robot.idx.arm_qpos])
     spin = jnp.einsum("abj,cb->jac", d_rot, rot)  # dR/dphi_j R^T, skew (n, 3, 3)
     jac = jnp.concatenate([d_ee, jnp.stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])], axis=0)
-    return jac, pts, d_pts
+    return jac, d_pts
 
 
 def barrier_filter(u: jnp.ndarray, rows: jnp.ndarray, bounds: jnp.ndarray) -> jnp.ndarray:
@@ -78,21 +77,12 @@ def barrier_filter(u: jnp.ndarray, rows: jnp.ndarray, bounds: jnp.ndarray) -> jn
     return jax.lax.fori_loop(0, SWEEPS, sweep, (u, jnp.zeros(rows.shape[0])))[0]
 
 
-def clearance_rates(env: E.Env, d, task: tasks.TaskState):
-    """The box clearances of the link points of eq. (33), (7 n_L,), and their rates per world ee twist [v; w]
-    (7 n_L, 6) when the joints move as J_ee^+ of eq. (7) asks, the controller's particular solution."""
-    jac, pts, d_pts = arm_jacobians(env, d)
-    clear, outward = jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
-        pts, task.debris_pos, task.debris_quat, env.cfg.task.box_half_size)
+def clearance_rates(env: E.Env, d, outward: jnp.ndarray) -> jnp.ndarray:
+    """The rates (7 n_L, 6) per world ee twist [v; w] of the link points' box clearances, from their gradients
+    `outward` (7 n_L, 3), when the joints move as J_ee^+ of eq. (7) asks, the controller's particular solution."""
+    jac, d_pts = arm_jacobians(env, d)
     outward = outward / jnp.maximum(jnp.linalg.norm(outward, axis=1, keepdims=True), 1e-9)
-    return clear, jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac))
-
-
-def barrier_twist(env: E.Env, d, task: tasks.TaskState, twist: jnp.ndarray, rate: float, safe: float):
-    """The world ee twist nearest `twist` under which no arm point's clearance c falls faster than rate (c - safe)
-    (a discrete control barrier on the box), to first order."""
-    clear, rows = clearance_rates(env, d, task)
-    return barrier_filter(twist, rows, -rate * (clear - safe))
+    return jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac))
 
 
 def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN,
@@ -122,8 +112,9 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
         push = link_push * speed * jnp.clip((margin - link_clear[i]) / margin, 0.0, 1.0)
         velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
         spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
-        if barrier > 0:
-            twist = barrier_twist(env, state.data, t, jnp.concatenate([velocity, spin]), barrier, safe)
+        if barrier > 0:  # no link point's clearance c falls faster than barrier * (c - safe), to first order
+            rows = clearance_rates(env, state.data, link_out)
+            twist = barrier_filter(jnp.concatenate([velocity, spin]), rows, -barrier * (link_clear - safe))
             velocity, spin = twist[:3], twist[3:]
         action = jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
                                   ee[:3, :3].T @ spin / env.cfg.max_angular_twist])

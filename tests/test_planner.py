@@ -1,5 +1,6 @@
-"""The detour planner's barrier on the box (planner.barrier_twist): its quadratic program against SciPy's SLSQP,
-and the link-point Jacobians it steers with against MuJoCo's own point Jacobians of the free-floating system."""
+"""The detour planner's barrier on the box (planner.barrier_filter, planner.clearance_rates): its quadratic program
+against SciPy's SLSQP, and the link-point Jacobians it steers with against MuJoCo's own point Jacobians of the
+free-floating system."""
 
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 
@@ -42,12 +43,11 @@ def test_arm_jacobians_match_mujoco_point_jacobians_with_the_base_coupling(robot
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
     state = jax.jit(env.reset)(jax.random.PRNGKey(3))
     d = state.data
-    jac, points, point_jacs = jax.jit(lambda d: planner.arm_jacobians(env, d))(d)
+    jac, point_jacs = jax.jit(lambda d: planner.arm_jacobians(env, d))(d)
     np.testing.assert_allclose(jac, K.generalized_jacobian(robot, d), atol=1e-5)
 
     j_bm = K.coupling_jacobian(robot, d)
-    frames = K.forward_kinematics(robot, d.qpos)
-    np.testing.assert_allclose(points, E.link_points(frames[:, :3, 3], env.cfg.n_l), atol=1e-6)
+    points = E.link_points(K.forward_kinematics(robot, d.qpos)[:, :3, 3], env.cfg.n_l)
     joint_bodies = robot.mjx.jnt_bodyid[np.asarray(robot.mjx.dof_jntid)[robot.idx.arm_qvel]]
     for k, point in enumerate(points):
         jacp, _ = mjx.jac(robot.mjx, d, point, int(joint_bodies[k // env.cfg.n_l]))  # link i rides on joint i's body
