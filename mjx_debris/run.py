@@ -168,7 +168,9 @@ def compiling() -> bool:
 class CompileAhead:
     """A task's epoch function, traced and compiled for its carry's shapes in a daemon thread, so that task 2
     compiles while task 1 trains (an interrupted run exits without waiting for it). Tracing holds the GIL, so
-    a CompileAhead given `after` starts tracing once that one has been traced, during its compile."""
+    a CompileAhead given `after` starts tracing once that one has been traced, during its compile. Each traces
+    from cleared JAX caches: a program lowered after another one shares its cached pieces and comes out
+    different, so that task 2's would miss the persistent compilation cache when a resume starts in task 2."""
 
     def __init__(self, task: training.Task, after: CompileAhead | None = None):
         self._result = None
@@ -181,6 +183,7 @@ class CompileAhead:
         try:
             if after is not None:
                 after.traced.wait()
+            jax.clear_caches()
             lowered = task.epoch_fn.lower(training.abstract_seeds(task))
             self.traced.set()
             self._result = lowered.compile()

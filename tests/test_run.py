@@ -15,10 +15,11 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = ["--preset", "smoke", "--model.integrator", "euler", "--train.seeds", "1", "--train.num-envs", "4", "--env.episode-steps", "5",
-        "--replay.capacity-per-env", "20", "--train.task1-episodes", "16", "--train.task2-episodes", "8",
+        "--replay.capacity-per-env", "20", "--train.task1-episodes", "16", "--train.task2-episodes", "12",
         "--train.checkpoint-every", "1", "--train.steps-per-epoch", "5", "--train.updates-per-epoch", "2",
         "--train.batch-size", "16", "--train.warmup-epochs", "1"]
-EPOCHS = 4 + 2  # ceil(16 episodes * 5 steps / (5 steps per epoch * 4 envs)) + ceil(8 * 5 / (5 * 4))
+TASK1_EPOCHS = 4  # ceil(16 episodes * 5 steps / (5 steps per epoch * 4 envs))
+EPOCHS = TASK1_EPOCHS + 3  # + ceil(12 * 5 / (5 * 4))
 
 
 @pytest.fixture(scope="module")
@@ -80,21 +81,23 @@ def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
 
 
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
+    """Killed after task 2's first checkpoint, so that the resume restores a task-2 carry (buffers, envs, keys)
+    and skips task 1 without compiling it."""
     reference, _ = finished_run
     out = tmp_path / "b"
     proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--out", str(out)], cwd=ROOT,
                             env=cache_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 600
     while time.time() < deadline and proc.poll() is None:
-        if (out / "metrics.jsonl").exists() and len((out / "metrics.jsonl").read_text().splitlines()) >= 3:
+        if (out / "checkpoints" / str(TASK1_EPOCHS + 1)).is_dir():  # orbax renames a checkpoint when complete
             break
-        time.sleep(0.05)
+        time.sleep(0.02)
     assert proc.poll() is None, "the run ended before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "resumed task" in r.stdout
+    assert "resumed task 2 at epoch" in r.stdout
     assert metric_lines(out) == metric_lines(reference)
 
 
