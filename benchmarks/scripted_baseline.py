@@ -1,7 +1,7 @@
 """Scripted baselines: steer the ee straight at the capture point, or round the debris box, one episode per env.
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
-       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--preset paper]
+       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
        [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
@@ -81,6 +81,8 @@ def main():
     p.add_argument("--barrier", type=float, default=planner.BARRIER,
                    help="detour: rate (1/s) of the arm's barrier on the box (0: off)")
     p.add_argument("--safe", type=float, default=planner.SAFE, help="detour: the barrier's clearance (m)")
+    p.add_argument("--spin-weight", type=float, default=planner.SPIN_WEIGHT,
+                   help="detour: weight of the spin's change against the velocity's in the barrier's least squares")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.face_angle (rad)")
@@ -117,7 +119,7 @@ def main():
     if a.policy == "straight":
         policy = planner.straight_line(env, a.gain)
     else:
-        policy = planner.detour(env, a.gain, a.margin, a.link_push, a.turn, a.barrier, a.safe)
+        policy = planner.detour(env, a.gain, a.margin, a.link_push, a.turn, a.barrier, a.safe, a.spin_weight)
     success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)
@@ -128,6 +130,7 @@ def main():
               "link_push": a.link_push if a.policy == "detour" else None,
               "turn": a.turn if a.policy == "detour" else None,
               "barrier": a.barrier if a.policy == "detour" else None, "safe": a.safe if a.policy == "detour" else None,
+              "spin_weight": a.spin_weight if a.policy == "detour" else None,
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),

@@ -14,11 +14,12 @@ face.
   The arm point of eq. (33) nearest the box, when within `margin` of it, adds a push of `link_push` times the ee
   speed (scaled by how deep it is) along that point's way out of the box to the ee velocity. It steers the ee
   only and the controller places the links.
-- barrier (detour, on unless `barrier` = 0): the twist is then replaced by the nearest one (least squares) under
-  which no link point's box clearance c falls faster than `barrier` * (c - `safe`), the rates predicted to first
-  order from the link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's
-  particular solution, base coupling included), and the action is scaled rather than clipped, which keeps the
-  bounds of the points farther than `safe`. The nullspace motion and the controller's lag are not predicted.
+- barrier (detour, on unless `barrier` = 0): the twist is then replaced by the nearest one (least squares, the
+  spin's change weighted by `spin_weight`, so that turning the ee is the cheaper way round) under which no link
+  point's box clearance c falls faster than `barrier` * (c - `safe`), the rates predicted to first order from the
+  link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's particular solution,
+  base coupling included), and the action is scaled rather than clipped, which keeps the bounds of the points
+  farther than `safe`. The nullspace motion and the controller's lag are not predicted.
 """
 
 import jax
@@ -31,6 +32,7 @@ from mjx_debris import tasks
 
 GAIN, MARGIN, LINK_PUSH, TURN = 2.0, 0.12, 2.0, 1.0  # 1/s, m, ee speeds, 1/s: the settings measured in RESULTS.md
 BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the arm's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
+SPIN_WEIGHT = 0.1  # the barrier changes the spin (rad/s) at this weight against the velocity (m/s), see RESULTS.md
 SWEEPS = 100  # passes of Hildreth's method over the barrier's constraints
 
 
@@ -86,7 +88,7 @@ def clearance_rates(env: E.Env, d, outward: jnp.ndarray) -> jnp.ndarray:
 
 
 def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN,
-           barrier: float = BARRIER, safe: float = SAFE):
+           barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
@@ -114,7 +116,9 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
         spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
         if barrier > 0:  # no link point's clearance c falls faster than barrier * (c - safe), to first order
             rows = clearance_rates(env, state.data, link_out)
-            twist = barrier_filter(jnp.concatenate([velocity, spin]), rows, -barrier * (link_clear - safe))
+            scale = jnp.array([1.0] * 3 + [spin_weight] * 3)  # |x - u|^2 weighs the spin's change by spin_weight^2
+            twist = barrier_filter(jnp.concatenate([velocity, spin]) * scale, rows / scale,
+                                   -barrier * (link_clear - safe)) / scale
             velocity, spin = twist[:3], twist[3:]
         action = jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
                                   ee[:3, :3].T @ spin / env.cfg.max_angular_twist])
