@@ -31,6 +31,8 @@ from mjx_debris import planner
 
 # the env.task fields the flags of the same names replace (--box-beside-line turns off line_blocked)
 GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "reach_radius", "workspace_radius", "scene_seed")
+# planner.detour's arguments after the gain, from the flags of the same names
+DETOUR_FLAGS = ("margin", "link_push", "turn", "barrier", "safe", "spin_weight")
 
 
 def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
@@ -119,18 +121,14 @@ def main():
     if a.policy == "straight":
         policy = planner.straight_line(env, a.gain)
     else:
-        policy = planner.detour(env, a.gain, a.margin, a.link_push, a.turn, a.barrier, a.safe, a.spin_weight)
+        policy = planner.detour(env, a.gain, **{name: getattr(a, name) for name in DETOUR_FLAGS})
     success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked", "box_beyond_ee")},
-              "margin": a.margin if a.policy == "detour" else None,
-              "link_push": a.link_push if a.policy == "detour" else None,
-              "turn": a.turn if a.policy == "detour" else None,
-              "barrier": a.barrier if a.policy == "detour" else None, "safe": a.safe if a.policy == "detour" else None,
-              "spin_weight": a.spin_weight if a.policy == "detour" else None,
+              **{name: getattr(a, name) if a.policy == "detour" else None for name in DETOUR_FLAGS},
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),

@@ -98,8 +98,7 @@ def pose_error(g_target: jaxlie.SE3, g_ee: jaxlie.SE3) -> tuple[jnp.ndarray, jnp
     g = g_target.inverse() @ g_ee
     r, p = g.rotation().as_matrix(), g.translation()
     e = 0.5 * (3.0 - jnp.trace(r)) + 0.5 * p @ p
-    sk = 0.5 * (r - r.T)
-    return e, jnp.concatenate([r.T @ p, jnp.array([sk[2, 1], sk[0, 2], sk[1, 0]])])
+    return e, jnp.concatenate([r.T @ p, K.vee(0.5 * (r - r.T))])
 
 
 def saturate(grad_e: jnp.ndarray, max_error: tuple[float, float]) -> jnp.ndarray:

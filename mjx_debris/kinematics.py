@@ -36,6 +36,11 @@ def forward_kinematics(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
     return jnp.stack(frames)
 
 
+def vee(skew: jnp.ndarray) -> jnp.ndarray:
+    """The vector (..., 3) of skew-symmetric matrices (..., 3, 3): vee([w]x) = w."""
+    return jnp.stack([skew[..., 2, 1], skew[..., 0, 2], skew[..., 1, 0]], axis=-1)
+
+
 def coupled_qpos(robot: Robot, qpos: jnp.ndarray, j_bm: jnp.ndarray, phi: jnp.ndarray) -> jnp.ndarray:
     """qpos with the arm at angles phi and the base moved as the zero-momentum coupling of eqs. (4)-(5),
     V_b = J_bm phidot, moves it from qpos on the way there (first order in phi - phi0)."""

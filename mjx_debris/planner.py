@@ -61,7 +61,7 @@ def arm_jacobians(env: E.Env, d):
 
     (d_pts, d_ee, d_rot), rot = jax.jacfwd(points_and_pose, has_aux=True)(d.qpos[robot.idx.arm_qpos])
     spin = jnp.einsum("abj,cb->jac", d_rot, rot)  # dR/dphi_j R^T, skew (n, 3, 3)
-    jac = jnp.concatenate([d_ee, jnp.stack([spin[:, 2, 1], spin[:, 0, 2], spin[:, 1, 0]])], axis=0)
+    jac = jnp.concatenate([d_ee, K.vee(spin).T], axis=0)
     return jac, d_pts
 
 
