@@ -3,6 +3,7 @@
     python eval.py runs/default                       # latest checkpoint of a run, its task
     python eval.py runs/default --episodes 256 --scenario heavy_base
     python eval.py runs/default --noise 0.1           # the policy with training's exploration noise
+    python eval.py runs/default --shield              # task 2: actions through planner.shield (env.shield)
     python eval.py runs/default --video out.mp4       # also renders seed 0's first episode
     python eval.py runs/default --video out.mp4 --video-episodes 4
 The last stdout line is one JSON object with success_rate, collision_rate, mean_final_distance, episodes.
@@ -52,6 +53,9 @@ def main(argv=None):
     p.add_argument("--scenario", default="train", choices=evaluate.SCENARIOS)
     p.add_argument("--noise", type=float, default=0.0,
                    help="std of the exploration noise on every action, as in training (default 0: mu(s) itself)")
+    p.add_argument("--shield", action="store_true",
+                   help="task 2: every action through planner.shield, the planner's barrier on the box (env.shield; "
+                        "on where the checkpoint's config has it)")
     p.add_argument("--report", type=pathlib.Path, help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json)")
     p.add_argument("--video", type=pathlib.Path, help="render evaluated episodes of seed 0 to this MP4")
     p.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video shows (default 1)")
@@ -68,7 +72,7 @@ def main(argv=None):
     mjx_debris.use_compilation_cache()
     try:
         report = evaluate.evaluate(a.checkpoint, a.episodes, a.task, a.seed, a.scenario, a.step, a.video,
-                                   a.video_episodes, a.noise)
+                                   a.video_episodes, a.noise, a.shield)
     except (evaluate.EvalError, video.NoRenderer) as e:
         print(f"error: {e}", file=sys.stderr, flush=True)
         sys.stdout.flush()
@@ -84,6 +88,7 @@ def main(argv=None):
     print(json.dumps({"success_rate": o["success_rate"], "collision_rate": o["collision_rate"],
                       "mean_final_distance": o["mean_final_distance"], "episodes": o["episodes"],
                       "task": report["task"], "scenario": report["scenario"], "noise": report["noise"],
+                      "shield": report["shield"],
                       "report": str(out)}))
     return 0
 

@@ -1,9 +1,10 @@
 """The debris-capture environment (paper Section IV.A-B, Section V): pure reset/step over a State pytree.
 
-One agent step: action a in [-1, 1]^6 -> ee body twist V^B (scaled by max_linear_twist, max_angular_twist)
--> target pose by eq. (29) from the current ee pose -> `substeps` controller/physics steps
-(controller.control_period) -> capture point moves (tasks) -> observations s_c (30), s_o (31)-(33) ->
-reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances inside `step`.
+One agent step: action a in [-1, 1]^6 (through `planner.shield` with EnvConfig.shield, task 2) -> ee body twist
+V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) from the current ee pose ->
+`substeps` controller/physics steps (controller.control_period) -> capture point moves (tasks) -> observations
+s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
+inside `step`.
 
 Choices the paper leaves open (GUIDE.md section 4):
 - theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of the
@@ -72,6 +73,9 @@ class EnvConfig:
     # matmul precision of physics, controller and observations (jax.default_matmul_precision); the networks keep
     # the device default (TF32 on recent GPUs). No effect on CPU.
     physics_precision: str = "highest"
+    # task 2: every action first passes planner.shield, the detour planner's barrier on the link points' box
+    # clearance, a safety filter under any policy (not in the paper; README, "Environment")
+    shield: bool = False
     task: tasks.TaskConfig = tasks.TaskConfig()
 
     def problems(self) -> list[str]:
@@ -215,6 +219,10 @@ class Env:
         self.base_half = float(robot.mj.geom_size[base_geom].max())
         self.self_mask = jnp.asarray(self_collision_mask(cfg.n_l))
         self.twist_scale = jnp.asarray([cfg.max_linear_twist] * 3 + [cfg.max_angular_twist] * 3, jnp.float32)
+        self.shield = None
+        if cfg.shield and task == 2:
+            from mjx_debris import planner  # (planner builds on this module)
+            self.shield = planner.shield(self)
 
     @property
     def obs_o_size(self) -> int:
@@ -286,6 +294,8 @@ class Env:
     def _step(self, state: State, action: jnp.ndarray) -> State:
         cfg, robot = self.cfg, self.robot
         key, k_walk, k_reset = jax.random.split(state.key, 3)
+        if self.shield is not None:
+            action = self.shield(state, action)
         twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale
         g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
         g_target = C.target_pose(g_ee, twist, cfg.control_period)

@@ -147,11 +147,11 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
 
 def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, scenario: str,
              step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
-             noise: float = 0.0) -> dict:
+             noise: float = 0.0, shield: bool = False) -> dict:
     """The report: per seed and overall statistics of the checkpoint's policies, acting with exploration noise of
-    std `noise` (0: the deterministic policy mu(s)). With `video`, the first
-    `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4, else a PNG strip),
-    and the report's "video" names the file written."""
+    std `noise` (0: the deterministic policy mu(s)), through `planner.shield` where the config or `shield` asks.
+    With `video`, the first `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4,
+    else a PNG strip), and the report's "video" names the file written."""
     if not 1 <= video_episodes <= episodes:
         raise EvalError(f"--video-episodes {video_episodes}: must be between 1 and --episodes {episodes}")
     if not noise >= 0:
@@ -161,7 +161,11 @@ def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, sce
     if task != trained_task:
         raise EvalError(f"--task {task}: the checkpoint holds a task-{trained_task} policy "
                         f"(its actor sees {'s_c' if trained_task == 1 else 's_c and s_o'})")
+    if shield and task != 2:
+        raise EvalError(f"--shield: filters task-2 actions only (the box); this is a task-{task} policy")
     ecfg = scenario_config(cfg, scenario)
+    if shield:
+        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(ecfg.env, shield=True))
     robot = model.load(ecfg.model)
     env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
     seeds = jax.tree.leaves(agents)[0].shape[0]
@@ -175,6 +179,7 @@ def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, sce
                    if any(p[k] is not None for p in per_seed) else None) for k in per_seed[0]}
     overall["episodes"] = episodes * seeds
     report = {"checkpoint": str(path), "step": step, "task": task, "scenario": scenario, "noise": noise,
+              "shield": ecfg.env.shield,
               "per_seed": per_seed, "overall": overall}
     if video is not None:
         poses = episode_poses(jax.tree.map(lambda x: x[:, 0], recs), video_episodes)

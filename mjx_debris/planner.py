@@ -20,6 +20,8 @@ face.
   link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's particular solution,
   base coupling included), and the action is scaled rather than clipped, which keeps the bounds of the points
   farther than `safe`. The nullspace motion and the controller's lag are not predicted.
+- shield: that barrier alone on any policy's action, a safety filter (`EnvConfig.shield` puts it before every
+  task-2 step; `eval.py --shield`).
 """
 
 import jax
@@ -87,6 +89,43 @@ def clearance_rates(env: E.Env, d, outward: jnp.ndarray) -> jnp.ndarray:
     return jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac))
 
 
+def barrier_action(env: E.Env, state: E.State, frames: jnp.ndarray, link_clear: jnp.ndarray, link_out: jnp.ndarray,
+                   velocity: jnp.ndarray, spin: jnp.ndarray, barrier: float, safe: float,
+                   spin_weight: float) -> jnp.ndarray:
+    """The action (ee frame, scaled into [-1, 1]) of the world twist [velocity; spin] filtered so that no link point's
+    clearance c (`link_clear`, gradients `link_out`) falls faster than barrier * (c - safe), to first order."""
+    rows = clearance_rates(env, state.data, link_out)
+    scale = jnp.array([1.0] * 3 + [spin_weight] * 3)  # |x - u|^2 weighs the spin's change by spin_weight^2
+    twist = barrier_filter(jnp.concatenate([velocity, spin]) * scale, rows / scale,
+                           -barrier * (link_clear - safe)) / scale
+    rot = frames[-1, :3, :3]
+    action = jnp.concatenate([rot.T @ twist[:3] / env.cfg.max_linear_twist,
+                              rot.T @ twist[3:] / env.cfg.max_angular_twist])
+    return action / jnp.maximum(1.0, jnp.max(jnp.abs(action)))  # scaled, not clipped per axis: keeps bounds <= 0
+
+
+def link_clearances(env: E.Env, state: E.State, frames: jnp.ndarray):
+    """The box clearances of the link points of eq. (33) (7 n_L,) and their gradients (7 n_L, 3)."""
+    t = state.task
+    pts = E.link_points(frames[:, :3, 3], env.cfg.n_l)
+    return jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
+        pts, t.debris_pos, t.debris_quat, env.cfg.task.box_half_size)
+
+
+def shield(env: E.Env, barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT):
+    """filter(state, action) -> action for one env: any policy's action (clipped to [-1, 1]) through the detour's
+    barrier, a safety filter on the arm's clearance of the box (task 2)."""
+
+    def filter_action(state: E.State, action: jnp.ndarray) -> jnp.ndarray:
+        frames = K.forward_kinematics(env.robot, state.data.qpos)
+        rot, twist = frames[-1, :3, :3], jnp.clip(action, -1.0, 1.0) * env.twist_scale
+        link_clear, link_out = link_clearances(env, state, frames)
+        return barrier_action(env, state, frames, link_clear, link_out, rot @ twist[:3], rot @ twist[3:], barrier,
+                              safe, spin_weight)
+
+    return filter_action
+
+
 def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN,
            barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
@@ -107,23 +146,14 @@ def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: fl
         slide = velocity - jnp.minimum(velocity @ outward, 0.0) * outward
         slide = slide + speed * jnp.clip((margin - clearance) / margin, 0.0, 1.0) * outward
         velocity = jnp.where(in_front | (clearance > margin), velocity, slide)
-        pts = E.link_points(frames[:, :3, 3], env.cfg.n_l)
-        link_clear, link_out = jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(
-            pts, t.debris_pos, t.debris_quat, half)
+        link_clear, link_out = link_clearances(env, state, frames)
         i = jnp.argmin(link_clear)
         push = link_push * speed * jnp.clip((margin - link_clear[i]) / margin, 0.0, 1.0)
         velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
         spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
         if barrier > 0:  # no link point's clearance c falls faster than barrier * (c - safe), to first order
-            rows = clearance_rates(env, state.data, link_out)
-            scale = jnp.array([1.0] * 3 + [spin_weight] * 3)  # |x - u|^2 weighs the spin's change by spin_weight^2
-            twist = barrier_filter(jnp.concatenate([velocity, spin]) * scale, rows / scale,
-                                   -barrier * (link_clear - safe)) / scale
-            velocity, spin = twist[:3], twist[3:]
-        action = jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
-                                  ee[:3, :3].T @ spin / env.cfg.max_angular_twist])
-        if barrier > 0:  # scaled, not clipped per axis: the same direction, shorter, keeps bounds <= 0
-            return action / jnp.maximum(1.0, jnp.max(jnp.abs(action)))
-        return jnp.clip(action, -1.0, 1.0)
+            return barrier_action(env, state, frames, link_clear, link_out, velocity, spin, barrier, safe, spin_weight)
+        return jnp.clip(jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
+                                         ee[:3, :3].T @ spin / env.cfg.max_angular_twist]), -1.0, 1.0)
 
     return act

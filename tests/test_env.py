@@ -462,3 +462,51 @@ def test_physics_precision_reaches_every_matmul(env1, started):
     text = jax.jit(jax.vmap(env.step)).lower(started, jnp.zeros((BATCH, 6))).as_text()
     dots = [line for line in text.splitlines() if "dot_general" in line]
     assert dots and all("HIGHEST" in line for line in dots), [d for d in dots if "HIGHEST" not in d][:3]
+
+
+def test_shield_keeps_the_links_off_a_box_the_ee_is_driven_into(robot, started, env2):
+    """planner.shield, what env.shield puts before every task-2 step: the box's near face 0.15 m beside the ee
+    (across the arm's reach) and a full linear twist straight at it for 20 agent steps. Unshielded, every episode
+    ends in a collision (eq. (38)); shielded, none does, and no link point of eq. (33) comes within k_o5 of the box's
+    surface (exact distance; measured: 0.100 m at least, the barrier's `safe`; unshielded -0.095 to 0.035 m)."""
+    env, step = env2
+    half = env.cfg.task.box_half_size
+    shield = jax.jit(jax.vmap(planner.shield(env)))
+    ee = started.obs_c[:, 14:17]
+    ahead = jnp.cross(ee - env.shoulder, jnp.array([0.0, 0.0, 1.0]))
+    ahead = ahead / jnp.linalg.norm(ahead, axis=1, keepdims=True)
+
+    def box_facing(e):  # the box's x axis along e, so its -x face looks back at the ee
+        side = jnp.cross(e, jnp.array([0.0, 0.0, 1.0]))
+        side = side / jnp.linalg.norm(side)
+        return jaxlie.SO3.from_matrix(jnp.stack([e, side, jnp.cross(e, side)], axis=1)).wxyz
+
+    state = started.replace(task=started.task.replace(
+        debris_pos=ee + (0.15 + half[0]) * ahead, debris_quat=jax.vmap(box_facing)(ahead),
+        capture_pos=ee - 0.5 * ahead, capture_vel=jnp.zeros((BATCH, 3))))
+    toward_box = jax.jit(jax.vmap(lambda s, e: jnp.concatenate(
+        [K.forward_kinematics(robot, s.data.qpos)[-1, :3, :3].T @ e, jnp.zeros(3)])))
+    box_clearance = jax.jit(lambda obs_o: jax.vmap(T.box_distance, (0, 0, 0, None))(
+        obs_o[:, 3:3 + 63].reshape(BATCH, 21, 3), state.task.debris_pos, state.task.debris_quat, half).min(axis=1))
+
+    def drive(filter_action):
+        s, collided, clearance = state, np.zeros(BATCH, bool), np.asarray(box_clearance(state.obs_o))
+        for _ in range(20):
+            s = step(s, filter_action(s, toward_box(s, ahead)))
+            collided |= np.asarray(s.terminated) & ~np.asarray(s.final["success"])
+            clearance = np.minimum(clearance, np.asarray(box_clearance(s.final_obs_o)))
+        return collided, clearance
+
+    assert np.all(np.asarray(box_clearance(state.obs_o)) > 0.12)  # the barrier's safe is 0.1 m
+    collided, _ = drive(lambda s, a: a)
+    assert np.all(collided)
+    collided, clearance = drive(shield)
+    assert not np.any(collided) and np.all(clearance > env.cfg.k_o5), clearance
+
+
+def test_env_shield_is_wired_in_task_2_only(robot):
+    """EnvConfig.shield builds planner.shield into task 2's step; task 1 has no box to filter for."""
+    cfg = E.EnvConfig(shield=True)
+    assert E.make_env(robot, cfg, C.ControllerConfig(), task=2).shield is not None
+    assert E.make_env(robot, cfg, C.ControllerConfig(), task=1).shield is None
+    assert E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2).shield is None
