@@ -31,8 +31,7 @@ def traces(env: E.Env, act, nominal, keys) -> dict:
         def step(state, _):
             frames = K.forward_kinematics(env.robot, state.data.qpos)
             t, p = state.task, frames[-1, :3, 3]
-            clear = jax.vmap(tasks.box_distance, (0, None, None, None))(
-                E.link_points(frames[:, :3, 3], env.cfg.n_l), t.debris_pos, t.debris_quat, half)
+            clear = planner.link_clearances(env, state, frames)[0]
             action = act(state)
             new = env.step(state, action)
             return new, {"dist": jnp.linalg.norm(p - t.capture_pos),
