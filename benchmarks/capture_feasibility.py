@@ -33,41 +33,47 @@ from mjx_debris import planner
 from mjx_debris import tasks
 
 
+def scene_of(env: E.Env, state: E.State) -> dict:
+    """What the search needs of one env's first scene: the start qpos, its coupling J_bm of eqs. (4)-(5), the capture
+    point and the surface points of eq. (32)."""
+    t = state.task
+    return {"qpos": state.data.qpos, "j_bm": K.coupling_jacobian(env.robot, state.data), "capture": t.capture_pos,
+            "surface": tasks.surface_points(t.debris_pos, t.debris_quat, env.offsets)}
+
+
 def capture_problem(env: E.Env, margin: float):
-    """Jitted functions of (one env's state, arm angles): (distance^2 to the capture point, its gradient), and the
+    """Jitted functions of (one scene, arm angles): (distance^2 to the capture point, its gradient), and the
     clearances of eq. (38) less k_o5 + margin (7 n_L x n_o) with their Jacobian."""
     robot = env.robot
 
-    def geometry(state, phi):
-        j_bm = K.coupling_jacobian(robot, state.data)
-        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, state.data.qpos, j_bm, phi))
+    def geometry(scene, phi):
+        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, scene["qpos"], scene["j_bm"], phi))
         return frames[-1, :3, 3], E.link_points(frames[:, :3, 3], env.cfg.n_l)
 
-    def distance2(state, phi):
-        return jnp.sum((geometry(state, phi)[0] - state.task.capture_pos) ** 2)
+    def distance2(scene, phi):
+        return jnp.sum((geometry(scene, phi)[0] - scene["capture"]) ** 2)
 
-    def clearances(state, phi):
-        surf = tasks.surface_points(state.task.debris_pos, state.task.debris_quat, env.offsets)
-        return (E.pairwise_distances(geometry(state, phi)[1], surf) - env.cfg.k_o5 - margin).reshape(-1)
+    def clearances(scene, phi):
+        return (E.pairwise_distances(geometry(scene, phi)[1], scene["surface"]) - env.cfg.k_o5 - margin).reshape(-1)
 
     return (jax.jit(jax.value_and_grad(distance2, argnums=1)), jax.jit(clearances),
             jax.jit(jax.jacfwd(clearances, argnums=1)))
 
 
-def search(problem, state: E.State, starts: np.ndarray, bounds, tolerance: float):
+def search(problem, scene: dict, starts: np.ndarray, bounds, tolerance: float):
     """The best end configuration from the starts for one env: (distance to the capture point, min clearance
     less k_o5 + margin), the index of the start that reached `tolerance` of the point (-1: none; it stops at the
     first such start) and its arm angles."""
     value_grad, clear, clear_jac = problem
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    fun = lambda x: tuple(np.asarray(v, np.float64) for v in value_grad(state, f32(x)))  # noqa: E731
-    constraint = {"type": "ineq", "fun": lambda x: np.asarray(clear(state, f32(x)), np.float64),
-                  "jac": lambda x: np.asarray(clear_jac(state, f32(x)), np.float64)}
+    fun = lambda x: tuple(np.asarray(v, np.float64) for v in value_grad(scene, f32(x)))  # noqa: E731
+    constraint = {"type": "ineq", "fun": lambda x: np.asarray(clear(scene, f32(x)), np.float64),
+                  "jac": lambda x: np.asarray(clear_jac(scene, f32(x)), np.float64)}
     best, end = (np.inf, -np.inf), starts[0]
     for n, phi0 in enumerate(starts):
         r = optimize.minimize(fun, phi0, jac=True, method="SLSQP", bounds=bounds, constraints=[constraint],
                               options={"maxiter": 200})
-        dist, gap = float(np.sqrt(r.fun)), float(np.min(clear(state, f32(r.x))))
+        dist, gap = float(np.sqrt(r.fun)), float(np.min(clear(scene, f32(r.x))))
         if gap >= -1e-4 and dist < best[0]:
             best, end = (dist, gap), r.x
         if best[0] <= tolerance:
@@ -75,10 +81,10 @@ def search(problem, state: E.State, starts: np.ndarray, bounds, tolerance: float
     return best, -1, end
 
 
-def straight_path_clearance(problem, state: E.State, start: np.ndarray, end: np.ndarray, points: int = 64) -> float:
+def straight_path_clearance(problem, scene: dict, start: np.ndarray, end: np.ndarray, points: int = 64) -> float:
     """The least clearance (less k_o5 + margin) along the straight line in joint space from start to end."""
     path = start + np.linspace(0.0, 1.0, points)[:, None] * (end - start)
-    clear = jax.vmap(problem[1], (None, 0))(state, jnp.asarray(path, jnp.float32))
+    clear = jax.vmap(problem[1], (None, 0))(scene, jnp.asarray(path, jnp.float32))
     return float(jnp.min(clear))
 
 
@@ -105,13 +111,14 @@ def main():
     rng = np.random.default_rng(a.seed)
     problem = capture_problem(env, a.margin)
     best, solved_from, path_clear = np.zeros((a.envs, 2)), np.full(a.envs, -1), np.full(a.envs, -np.inf)
+    scenes = jax.jit(jax.vmap(lambda s: scene_of(env, s)))(states)
+    scenes = [jax.tree.map(lambda x: x[i], scenes) for i in range(a.envs)]
     t0 = time.perf_counter()
     for i in range(a.envs):
-        state = jax.tree.map(lambda x: x[i], states)
-        start = np.asarray(state.data.qpos[env.robot.idx.arm_qpos], np.float64)
+        start = np.asarray(scenes[i]["qpos"][env.robot.idx.arm_qpos], np.float64)
         starts = np.concatenate([start[None], rng.uniform(lower, upper, (a.starts - 1, len(lower)))])
-        best[i], solved_from[i], end = search(problem, state, starts, bounds, a.tolerance)
-        path_clear[i] = straight_path_clearance(problem, state, start, end)
+        best[i], solved_from[i], end = search(problem, scenes[i], starts, bounds, a.tolerance)
+        path_clear[i] = straight_path_clearance(problem, scenes[i], start, end)
     seconds = time.perf_counter() - t0
     feasible = best[:, 0] <= a.tolerance
     straight = feasible & (path_clear >= 0.0)
