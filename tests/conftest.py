@@ -8,6 +8,7 @@ FAST_COMPILE = "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
 
 import mjx_debris  # noqa: E402,F401  (sets the XLA CPU flag before JAX starts)
+import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from mjx_debris import model  # noqa: E402
@@ -35,3 +36,9 @@ def optimized():
     """compiler_options that give one program XLA's usual optimisation back (undoing FAST_COMPILE), for the few
     programs that run longer than they compile."""
     return {"xla_backend_optimization_level": 2, "xla_llvm_disable_expensive_passes": False}
+
+
+def committed(tree):
+    """The arrays placed on the default device. jit keys its cache on whether its inputs are committed, and a
+    call's outputs are: uncommitted first inputs would compile a function a second time, at its second call."""
+    return jax.device_put(tree, jax.devices()[0])

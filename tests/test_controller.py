@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 import pytest
+from conftest import committed
 from mujoco import mjx
 
 from mjx_debris import controller as C
@@ -36,12 +37,6 @@ def make_rollout(robot, cfg, compiler_options=None):
     rollout = lambda *args: compiled(*committed(args))  # noqa: E731
     rollout.compiles = compiled._cache_size  # programs compiled so far
     return rollout
-
-
-def committed(tree):
-    """The arrays placed on the default device. jit keys its cache on whether its inputs are committed, and a
-    call's outputs are: uncommitted first inputs would compile a function a second time, at its second call."""
-    return jax.device_put(tree, jax.devices()[0])
 
 
 @pytest.fixture(scope="module")

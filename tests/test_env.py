@@ -11,6 +11,7 @@ import jaxlie
 import mujoco
 import numpy as np
 import pytest
+from conftest import committed
 
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -24,7 +25,13 @@ BATCH = 4
 @pytest.fixture(scope="module")
 def env1(robot):
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=1)
-    return env, jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    return env, jax.jit(jax.vmap(env.reset)), committed_step(env)
+
+
+def committed_step(env):
+    """env.step compiled for a batch, its inputs committed first: one program whatever made the state."""
+    compiled = jax.jit(jax.vmap(env.step))
+    return lambda state, action: compiled(*committed((state, action)))
 
 
 @pytest.fixture(scope="module")
@@ -350,7 +357,7 @@ def test_episode_end_hand_cases():
 @pytest.fixture(scope="module")
 def env2(robot):
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
-    return env, jax.jit(jax.vmap(env.step))
+    return env, committed_step(env)
 
 
 def box_by_the_elbow(started, offset):
@@ -419,9 +426,9 @@ def test_detour_turn_aims_the_tool_at_the_box_and_holds_the_ee(robot, started, e
     axis turns toward the box's nearest point (measured: 80-96 degrees -> 70-87), and the ee stays where it was."""
     env, step = env2
     beside = jnp.array([0.0, env.cfg.task.box_half_size[1] + 0.1, 0.0])
-    state = started.replace(task=started.task.replace(
+    state = committed(started.replace(task=started.task.replace(
         debris_pos=started.obs_c[:, 14:17] + beside,  # s_c[14:17] is P_ee
-        debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)), capture_vel=jnp.zeros((BATCH, 3))))
+        debris_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (BATCH, 1)), capture_vel=jnp.zeros((BATCH, 3)))))
 
     def aim_angle_and_ee(s):
         ee = jax.vmap(lambda q: K.forward_kinematics(robot, q)[-1])(s.data.qpos)
@@ -481,9 +488,9 @@ def test_shield_keeps_the_links_off_a_box_the_ee_is_driven_into(robot, started, 
         side = side / jnp.linalg.norm(side)
         return jaxlie.SO3.from_matrix(jnp.stack([e, side, jnp.cross(e, side)], axis=1)).wxyz
 
-    state = started.replace(task=started.task.replace(
+    state = committed(started.replace(task=started.task.replace(  # as the steps' outputs are: one compile each
         debris_pos=ee + (0.15 + half[0]) * ahead, debris_quat=jax.vmap(box_facing)(ahead),
-        capture_pos=ee - 0.5 * ahead, capture_vel=jnp.zeros((BATCH, 3))))
+        capture_pos=ee - 0.5 * ahead, capture_vel=jnp.zeros((BATCH, 3)))))
     toward_box = jax.jit(jax.vmap(lambda s, e: jnp.concatenate(
         [K.forward_kinematics(robot, s.data.qpos)[-1, :3, :3].T @ e, jnp.zeros(3)])))
     box_clearance = jax.jit(lambda obs_o: jax.vmap(T.box_distance, (0, 0, 0, None))(
