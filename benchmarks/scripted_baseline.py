@@ -43,15 +43,18 @@ def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
     return jnp.argmin(E.pairwise_distances(link_pts, surf_pts).min(axis=1)) // env.cfg.n_l
 
 
-def first_episodes(env: E.Env, act, keys, gamma: float):
+def first_episodes(env: E.Env, act, keys, gamma: float, plans=None):
     """Per env, of its first episode: success, collided, length, closest distance, the discounted returns
     sum_t gamma^t r_c(t), sum_t gamma^t r_o(t) (what Q_c and Q_o of eqs. (24), (40) estimate at the start), and
-    the link nearest the box at its last step."""
+    the link nearest the box at its last step. With `plans` (arrays with one row per env), the policy is
+    act(state, that env's row)."""
 
-    def one(key):
+    def one(key, planned):
+        policy = act if plans is None else lambda s: act(s, planned)  # noqa: E731
+
         def step(carry, _):
             state, ended, closest, returns, weight = carry
-            state = env.step(state, act(state))
+            state = env.step(state, policy(state))
             done = state.terminated | state.truncated
             closest = jnp.where(ended, closest, jnp.minimum(closest, state.metrics["distance"]))
             returns = jnp.where(ended, returns, returns + weight * jnp.stack([state.reward_c, state.reward_o]))
@@ -65,7 +68,7 @@ def first_episodes(env: E.Env, act, keys, gamma: float):
         pick = lambda x: jnp.sum(jnp.where(first, x, 0))
         return pick(success), pick(collided), pick(length), closest, returns[0], returns[1], pick(link)
 
-    return jax.jit(jax.vmap(one))(keys)
+    return jax.jit(jax.vmap(one))(keys, plans)
 
 
 def main():

@@ -1,0 +1,165 @@
+"""A teacher that plans the path, then steers the ee along it. For the first task-2 scene of each env (the paper
+preset's scenes, the same keys as benchmarks/scripted_baseline.py), gradient descent (Adam) on a path of
+`waypoints` arm configurations from the start angles, from `starts` initial guesses (the start itself, then straight
+lines to random angles within the joint limits), minimizing a penalty: path length, the link points of eq. (33)
+(at the waypoints and the segments' midpoints) nearer the box than `safe` (`tasks.box_distance`), the ee's distance
+from the capture point at the end, and the joint limits; the base moves with the arm as the first-order zero-momentum
+coupling of eqs. (4)-(5) from the start (`kinematics.coupled_qpos`). A path counts as found when it ends within
+`tolerance` of the capture point and every link point along it (8 per segment) stays more than k_o5 from the
+surface points of eq. (32) (the collision test of eq. (38)); the shortest such path of the starts is kept.
+Then the env runs the first episode under the ee twist that tracks the path in time: the reference angles move
+one waypoint per `segment_steps` agent steps, the twist is J (gain (reference - phi) + the reference's rate), J the
+coupled ee Jacobian of `planner.arm_jacobians`, through the detour's barrier on the link points (`planner.
+barrier_action`, rate `barrier` > 0). The twist commands 6 of the 7 joint rates: the controller's
+nullspace term places the elbow, not the plan.
+
+Prints how many paths were found and the episodes' outcomes split by that; last, one JSON line.
+Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
+       [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0]
+"""
+
+import argparse
+import json
+import time
+
+import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from benchmarks.common import device_name
+from benchmarks.scripted_baseline import first_episodes
+from mjx_debris import config as config_lib
+from mjx_debris import env as E
+from mjx_debris import kinematics as K
+from mjx_debris import model
+from mjx_debris import planner
+from mjx_debris import tasks
+
+PENALTY = {"length": 0.05, "clearance": 1000.0, "goal": 1000.0, "limits": 100.0}  # weights of the path's cost
+LEARNING_RATE = 0.02  # Adam, rad per step
+
+
+def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: float, tolerance: float):
+    """plan(start state, key) -> (found, the path (waypoints + 1, 7) from the start angles, its end's distance from
+    the capture point) for one env."""
+    robot, half = env.robot, env.cfg.task.box_half_size
+    lower, upper = robot.joint_lower, robot.joint_upper
+    optimizer = optax.adam(LEARNING_RATE)
+
+    def geometry(state, j_bm, phi):
+        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, state.data.qpos, j_bm, phi))
+        return frames[-1, :3, 3], E.link_points(frames[:, :3, 3], env.cfg.n_l)
+
+    def cost(free, state, j_bm):
+        t, path = state.task, jnp.concatenate([state.data.qpos[robot.idx.arm_qpos][None], free])
+        checked = jnp.concatenate([path[1:], 0.5 * (path[1:] + path[:-1])])
+        links = jax.vmap(lambda phi: geometry(state, j_bm, phi)[1])(checked)
+        clearance = tasks.box_distance(links, t.debris_pos, t.debris_quat, half)
+        return (PENALTY["length"] * waypoints * jnp.sum((path[1:] - path[:-1]) ** 2)
+                + PENALTY["clearance"] * jnp.sum(jnp.maximum(safe - clearance, 0.0) ** 2)
+                + PENALTY["goal"] * jnp.sum((geometry(state, j_bm, path[-1])[0] - t.capture_pos) ** 2)
+                + PENALTY["limits"] * jnp.sum(jnp.maximum(free - upper, 0.0) ** 2 + jnp.maximum(lower - free, 0.0) ** 2))
+
+    def descend(state, j_bm, free):
+        def step(carry, _):
+            free, opt_state = carry
+            update, opt_state = optimizer.update(jax.grad(cost)(free, state, j_bm), opt_state)
+            return (free + update, opt_state), None
+
+        return jax.lax.scan(step, (free, optimizer.init(free)), None, iters)[0][0]
+
+    def verdict(state, j_bm, path):
+        t = state.task
+        along = jnp.linspace(0.0, 1.0, 8, endpoint=False)
+        dense = (path[:-1, None] + along[None, :, None] * (path[1:] - path[:-1])[:, None]).reshape(-1, path.shape[1])
+        surface = tasks.surface_points(t.debris_pos, t.debris_quat, env.offsets)
+        gap = jax.vmap(lambda phi: jnp.min(E.pairwise_distances(geometry(state, j_bm, phi)[1], surface)))(
+            jnp.concatenate([dense, path[-1:]]))
+        miss = jnp.linalg.norm(geometry(state, j_bm, path[-1])[0] - t.capture_pos)
+        return (miss <= tolerance) & (jnp.min(gap) > env.cfg.k_o5), miss
+
+    def plan(state, key):
+        phi0 = state.data.qpos[robot.idx.arm_qpos]
+        j_bm = K.coupling_jacobian(robot, state.data)
+        ends = jnp.concatenate([phi0[None], jax.random.uniform(key, (starts - 1, phi0.size), minval=lower,
+                                                                maxval=upper)])
+        fraction = (jnp.arange(1, waypoints + 1) / waypoints)[:, None]
+        frees = jax.vmap(lambda end: descend(state, j_bm, phi0 + fraction * (end - phi0)))(ends)
+        paths = jax.vmap(lambda free: jnp.concatenate([phi0[None], free]))(frees)
+        found, miss = jax.vmap(lambda path: verdict(state, j_bm, path))(paths)
+        length = jnp.where(found, jnp.sum(jnp.diff(paths, axis=1) ** 2, axis=(1, 2)), jnp.inf)
+        best = jnp.where(found.any(), jnp.argmin(length), jnp.argmin(miss))
+        return found[best], paths[best], miss[best]
+
+    return plan
+
+
+def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float):
+    """act(state, path) -> action for one env: the twist that tracks the path in time (module docstring)."""
+    robot, period = env.robot, segment_steps * env.cfg.control_period
+
+    def act(state: E.State, path: jnp.ndarray) -> jnp.ndarray:
+        phi = state.data.qpos[robot.idx.arm_qpos]
+        u = jnp.minimum((state.episode_length + 1) / segment_steps, path.shape[0] - 1.0)
+        i = jnp.floor(u).astype(jnp.int32)
+        j = jnp.minimum(i + 1, path.shape[0] - 1)
+        reference = path[i] + (u - i) * (path[j] - path[i])
+        rate = jnp.where(u < path.shape[0] - 1, (path[j] - path[i]) / period, 0.0)
+        twist = planner.arm_jacobians(env, state.data)[0] @ (gain * (reference - phi) + rate)
+        frames = K.forward_kinematics(robot, state.data.qpos)
+        clear, out = planner.link_clearances(env, state, frames)
+        return planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, planner.SAFE,
+                                      planner.SPIN_WEIGHT)
+
+    return act
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--envs", type=int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--waypoints", type=int, default=8)
+    p.add_argument("--iters", type=int, default=200, help="Adam steps per initial guess")
+    p.add_argument("--starts", type=int, default=4, help="initial guesses per scene: the start angles, then random")
+    p.add_argument("--safe", type=float, default=0.08, help="box clearance (m) below which the path is penalized")
+    p.add_argument("--tolerance", type=float, default=0.02, help="a path ending this near the point counts (m)")
+    p.add_argument("--segment-steps", type=int, default=8, help="agent steps per segment of the path")
+    p.add_argument("--gain", type=float, default=2.0, help="1/s, on the angle error to the reference")
+    p.add_argument("--barrier", type=float, default=planner.BARRIER, help="the detour's barrier rate (1/s, > 0)")
+    a = p.parse_args()
+    if not a.barrier > 0:
+        p.error(f"--barrier {a.barrier}: must be > 0")
+    cfg = config_lib.PRESETS["paper"]
+    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
+    plan_keys = jax.random.split(jax.random.PRNGKey(a.seed + 1), a.envs)
+    plan = path_planner(env, a.waypoints, a.iters, a.starts, a.safe, a.tolerance)
+    t0 = time.perf_counter()
+    found, paths, _ = jax.block_until_ready(jax.jit(jax.vmap(plan))(jax.jit(jax.vmap(env.reset))(keys), plan_keys))
+    seconds = time.perf_counter() - t0
+    found = np.asarray(found)
+    success, collided, _, closest = (np.asarray(x) for x in first_episodes(
+        env, path_tracker(env, a.segment_steps, a.gain, a.barrier), keys, cfg.td3.gamma, plans=paths)[:4])
+    outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
+    rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
+    table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
+    print(f"{a.envs} first task-2 scenes, seed {a.seed} ({device_name()}), {a.waypoints} waypoints, {a.starts} starts x "
+          f"{a.iters} Adam steps: {found.sum()} collision-free paths found (planning {seconds:.0f} s)")
+    print(f"tracked at {a.segment_steps} steps per segment, gain {a.gain}, barrier {a.barrier}: "
+          + ", ".join(f"{o} {r}" for o, r in rates.items()))
+    for f, row in table.items():
+        print(f"  {'with' if f else 'without'} a path: " + ", ".join(f"{o} {n}" for o, n in row.items()))
+    timeouts = outcome == "timeout"
+    if timeouts.any():
+        print(f"  timeouts' closest approach to the capture point (10/50/90th percentile): "
+              f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
+    print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
+                      "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
+                      "gain": a.gain, "barrier": a.barrier, "paths_found": int(found.sum()), "planning_s": round(seconds),
+                      **rates, "by_path": {str(f): row for f, row in table.items()}}))
+
+
+if __name__ == "__main__":
+    main()
