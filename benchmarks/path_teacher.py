@@ -60,7 +60,8 @@ def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: floa
         return (PENALTY["length"] * waypoints * jnp.sum((path[1:] - path[:-1]) ** 2)
                 + PENALTY["clearance"] * jnp.sum(jnp.maximum(safe - clearance, 0.0) ** 2)
                 + PENALTY["goal"] * jnp.sum((geometry(state, j_bm, path[-1])[0] - t.capture_pos) ** 2)
-                + PENALTY["limits"] * jnp.sum(jnp.maximum(free - upper, 0.0) ** 2 + jnp.maximum(lower - free, 0.0) ** 2))
+                + PENALTY["limits"] * jnp.sum(jnp.maximum(free - upper, 0.0) ** 2
+                                              + jnp.maximum(lower - free, 0.0) ** 2))
 
     def descend(state, j_bm, free):
         def step(carry, _):
@@ -145,8 +146,9 @@ def main():
     outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
     rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
     table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
-    print(f"{a.envs} first task-2 scenes, seed {a.seed} ({device_name()}), {a.waypoints} waypoints, {a.starts} starts x "
-          f"{a.iters} Adam steps: {found.sum()} collision-free paths found (planning {seconds:.0f} s)")
+    print(f"{a.envs} first task-2 scenes, seed {a.seed} ({device_name()}), {a.waypoints} waypoints, {a.starts} "
+          f"starts x {a.iters} Adam steps: {found.sum()} collision-free paths found (planning {seconds:.0f} s, "
+          f"compile included)")
     print(f"tracked at {a.segment_steps} steps per segment, gain {a.gain}, barrier {a.barrier}: "
           + ", ".join(f"{o} {r}" for o, r in rates.items()))
     for f, row in table.items():
@@ -157,7 +159,8 @@ def main():
               f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
-                      "gain": a.gain, "barrier": a.barrier, "paths_found": int(found.sum()), "planning_s": round(seconds),
+                      "gain": a.gain, "barrier": a.barrier, "paths_found": int(found.sum()),
+                      "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))
 
 
