@@ -10,15 +10,16 @@ surface points of eq. (32) (the collision test of eq. (38)); the shortest such p
 Then the env runs the first episode under the ee twist that tracks the path in time: the reference angles move
 one waypoint per `segment_steps` agent steps, the twist is J (gain (reference - phi) + the reference's rate), J the
 coupled ee Jacobian of `planner.arm_jacobians`, through the detour's barrier on the link points (`planner.
-barrier_action`, rate `barrier` > 0). The twist commands 6 of the 7 joint rates: the controller's
-nullspace term places the elbow, not the plan.
+barrier_action`, rate `barrier` > 0). The twist carries 6 of the 7 joint rates: the controller
+resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed.
 
 Prints how many paths were found and the episodes' outcomes split by that; last, one JSON line.
 Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
-       [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0]
+       [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K]
 """
 
 import argparse
+import dataclasses
 import json
 import time
 
@@ -129,11 +130,17 @@ def main():
     p.add_argument("--segment-steps", type=int, default=8, help="agent steps per segment of the path")
     p.add_argument("--gain", type=float, default=2.0, help="1/s, on the angle error to the reference")
     p.add_argument("--barrier", type=float, default=planner.BARRIER, help="the detour's barrier rate (1/s, > 0)")
+    p.add_argument("--k-lambda", type=float, help="replaces controller.k_lambda, the nullspace gain of eq. (16)")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
     cfg = config_lib.PRESETS["paper"]
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    if a.k_lambda is not None:
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, k_lambda=a.k_lambda))
+    try:
+        env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    except ValueError as e:
+        p.error(str(e))
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     plan_keys = jax.random.split(jax.random.PRNGKey(a.seed + 1), a.envs)
     plan = path_planner(env, a.waypoints, a.iters, a.starts, a.safe, a.tolerance)
@@ -159,7 +166,8 @@ def main():
               f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
-                      "gain": a.gain, "barrier": a.barrier, "paths_found": int(found.sum()),
+                      "gain": a.gain, "barrier": a.barrier, "k_lambda": cfg.controller.k_lambda,
+                      "paths_found": int(found.sum()),
                       "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))
 
