@@ -42,3 +42,11 @@ def committed(tree):
     """The arrays placed on the default device. jit keys its cache on whether its inputs are committed, and a
     call's outputs are: uncommitted first inputs would compile a function a second time, at its second call."""
     return jax.device_put(tree, jax.devices()[0])
+
+
+def jit_committed(fn, **jit_options):
+    """jax.jit(fn), its inputs committed first: one program whatever made them; .compiles() counts the programs."""
+    compiled = jax.jit(fn, **jit_options)
+    call = lambda *args: compiled(*committed(args))  # noqa: E731
+    call.compiles = compiled._cache_size
+    return call

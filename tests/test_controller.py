@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 import pytest
-from conftest import committed
+from conftest import jit_committed
 from mujoco import mjx
 
 from mjx_debris import controller as C
@@ -33,10 +33,7 @@ def make_rollout(robot, cfg, compiler_options=None):
         (d, state), info = jax.lax.scan(period, (d, state), jnp.arange(PERIODS))
         return d, state, jax.tree.map(lambda x: x.reshape(-1), info)  # (PERIODS * SUBSTEPS,)
 
-    compiled = jax.jit(jax.vmap(run), compiler_options=compiler_options)
-    rollout = lambda *args: compiled(*committed(args))  # noqa: E731
-    rollout.compiles = compiled._cache_size  # programs compiled so far
-    return rollout
+    return jit_committed(jax.vmap(run), compiler_options=compiler_options)
 
 
 @pytest.fixture(scope="module")

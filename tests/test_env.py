@@ -11,7 +11,7 @@ import jaxlie
 import mujoco
 import numpy as np
 import pytest
-from conftest import committed
+from conftest import committed, jit_committed
 
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -25,13 +25,7 @@ BATCH = 4
 @pytest.fixture(scope="module")
 def env1(robot):
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=1)
-    return env, jax.jit(jax.vmap(env.reset)), committed_step(env)
-
-
-def committed_step(env):
-    """env.step compiled for a batch, its inputs committed first: one program whatever made the state."""
-    compiled = jax.jit(jax.vmap(env.step))
-    return lambda state, action: compiled(*committed((state, action)))
+    return env, jax.jit(jax.vmap(env.reset)), jit_committed(jax.vmap(env.step))
 
 
 @pytest.fixture(scope="module")
@@ -357,7 +351,7 @@ def test_episode_end_hand_cases():
 @pytest.fixture(scope="module")
 def env2(robot):
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
-    return env, committed_step(env)
+    return env, jit_committed(jax.vmap(env.step))
 
 
 def box_by_the_elbow(started, offset):
