@@ -41,20 +41,23 @@ def scene_of(env: E.Env, state: E.State) -> dict:
             "surface": tasks.surface_points(t.debris_pos, t.debris_quat, env.offsets)}
 
 
+def arm_geometry(env: E.Env, scene: dict, phi: jnp.ndarray):
+    """The ee position and the link points of eq. (33) (7 n_L, 3) with the arm at angles phi, the base moved by the
+    scene's first-order coupling (`kinematics.coupled_qpos`)."""
+    frames = K.forward_kinematics(env.robot, K.coupled_qpos(env.robot, scene["qpos"], scene["j_bm"], phi))
+    return frames[-1, :3, 3], E.link_points(frames[:, :3, 3], env.cfg.n_l)
+
+
 def capture_problem(env: E.Env, margin: float):
     """Jitted functions of (one scene, arm angles): (distance^2 to the capture point, its gradient), and the
     clearances of eq. (38) less k_o5 + margin (7 n_L x n_o) with their Jacobian."""
-    robot = env.robot
-
-    def geometry(scene, phi):
-        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, scene["qpos"], scene["j_bm"], phi))
-        return frames[-1, :3, 3], E.link_points(frames[:, :3, 3], env.cfg.n_l)
 
     def distance2(scene, phi):
-        return jnp.sum((geometry(scene, phi)[0] - scene["capture"]) ** 2)
+        return jnp.sum((arm_geometry(env, scene, phi)[0] - scene["capture"]) ** 2)
 
     def clearances(scene, phi):
-        return (E.pairwise_distances(geometry(scene, phi)[1], scene["surface"]) - env.cfg.k_o5 - margin).reshape(-1)
+        return (E.pairwise_distances(arm_geometry(env, scene, phi)[1], scene["surface"]) - env.cfg.k_o5
+                - margin).reshape(-1)
 
     return (jax.jit(jax.value_and_grad(distance2, argnums=1)), jax.jit(clearances),
             jax.jit(jax.jacfwd(clearances, argnums=1)))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from benchmarks.capture_feasibility import arm_geometry, scene_of
 from benchmarks.common import device_name
 from benchmarks.scripted_baseline import first_episodes
 from mjx_debris import config as config_lib
@@ -49,48 +50,41 @@ def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: floa
     lower, upper = robot.joint_lower, robot.joint_upper
     optimizer = optax.adam(LEARNING_RATE)
 
-    def geometry(state, j_bm, phi):
-        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, state.data.qpos, j_bm, phi))
-        return frames[-1, :3, 3], E.link_points(frames[:, :3, 3], env.cfg.n_l)
-
-    def cost(free, state, j_bm):
-        t, path = state.task, jnp.concatenate([state.data.qpos[robot.idx.arm_qpos][None], free])
+    def cost(free, scene, task):
+        path = jnp.concatenate([scene["qpos"][robot.idx.arm_qpos][None], free])
         checked = jnp.concatenate([path[1:], 0.5 * (path[1:] + path[:-1])])
-        links = jax.vmap(lambda phi: geometry(state, j_bm, phi)[1])(checked)
-        clearance = tasks.box_distance(links, t.debris_pos, t.debris_quat, half)
+        links = jax.vmap(lambda phi: arm_geometry(env, scene, phi)[1])(checked)
+        clearance = tasks.box_distance(links, task.debris_pos, task.debris_quat, half)
         return (PENALTY["length"] * waypoints * jnp.sum((path[1:] - path[:-1]) ** 2)
                 + PENALTY["clearance"] * jnp.sum(jnp.maximum(safe - clearance, 0.0) ** 2)
-                + PENALTY["goal"] * jnp.sum((geometry(state, j_bm, path[-1])[0] - t.capture_pos) ** 2)
+                + PENALTY["goal"] * jnp.sum((arm_geometry(env, scene, path[-1])[0] - scene["capture"]) ** 2)
                 + PENALTY["limits"] * jnp.sum(jnp.maximum(free - upper, 0.0) ** 2
                                               + jnp.maximum(lower - free, 0.0) ** 2))
 
-    def descend(state, j_bm, free):
+    def descend(scene, task, free):
         def step(carry, _):
             free, opt_state = carry
-            update, opt_state = optimizer.update(jax.grad(cost)(free, state, j_bm), opt_state)
+            update, opt_state = optimizer.update(jax.grad(cost)(free, scene, task), opt_state)
             return (free + update, opt_state), None
 
         return jax.lax.scan(step, (free, optimizer.init(free)), None, iters)[0][0]
 
-    def verdict(state, j_bm, path):
-        t = state.task
+    def verdict(scene, path):
         along = jnp.linspace(0.0, 1.0, 8, endpoint=False)
         dense = (path[:-1, None] + along[None, :, None] * (path[1:] - path[:-1])[:, None]).reshape(-1, path.shape[1])
-        surface = tasks.surface_points(t.debris_pos, t.debris_quat, env.offsets)
-        gap = jax.vmap(lambda phi: jnp.min(E.pairwise_distances(geometry(state, j_bm, phi)[1], surface)))(
+        gap = jax.vmap(lambda phi: jnp.min(E.pairwise_distances(arm_geometry(env, scene, phi)[1], scene["surface"])))(
             jnp.concatenate([dense, path[-1:]]))
-        miss = jnp.linalg.norm(geometry(state, j_bm, path[-1])[0] - t.capture_pos)
+        miss = jnp.linalg.norm(arm_geometry(env, scene, path[-1])[0] - scene["capture"])
         return (miss <= tolerance) & (jnp.min(gap) > env.cfg.k_o5), miss
 
     def plan(state, key):
-        phi0 = state.data.qpos[robot.idx.arm_qpos]
-        j_bm = K.coupling_jacobian(robot, state.data)
+        scene, phi0 = scene_of(env, state), state.data.qpos[robot.idx.arm_qpos]
         ends = jnp.concatenate([phi0[None], jax.random.uniform(key, (starts - 1, phi0.size), minval=lower,
                                                                 maxval=upper)])
         fraction = (jnp.arange(1, waypoints + 1) / waypoints)[:, None]
-        frees = jax.vmap(lambda end: descend(state, j_bm, phi0 + fraction * (end - phi0)))(ends)
+        frees = jax.vmap(lambda end: descend(scene, state.task, phi0 + fraction * (end - phi0)))(ends)
         paths = jax.vmap(lambda free: jnp.concatenate([phi0[None], free]))(frees)
-        found, miss = jax.vmap(lambda path: verdict(state, j_bm, path))(paths)
+        found, miss = jax.vmap(lambda path: verdict(scene, path))(paths)
         length = jnp.where(found, jnp.sum(jnp.diff(paths, axis=1) ** 2, axis=(1, 2)), jnp.inf)
         best = jnp.where(found.any(), jnp.argmin(length), jnp.argmin(miss))
         return found[best], paths[best], miss[best]
