@@ -11,11 +11,14 @@ Then the env runs the first episode under the ee twist that tracks the path in t
 one waypoint per `segment_steps` agent steps, the twist is J (gain (reference - phi) + the reference's rate), J the
 coupled ee Jacobian of `planner.arm_jacobians`, through the detour's barrier on the link points (`planner.
 barrier_action`, rate `barrier` > 0). The twist carries 6 of the 7 joint rates: the controller
-resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed.
+resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed unless `--internal-rate`
+commands it too (the env action's 7th entry).
 
-Prints how many paths were found and the episodes' outcomes split by that; last, one JSON line.
+Prints how many paths were found and the episodes' outcomes split by that (with `--trace`, the joint error to the
+path and its part along the self-motion); last, one JSON line.
 Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
-       [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K]
+       [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K] [--internal-rate]
+       [--trace]
 """
 
 import argparse
@@ -33,6 +36,7 @@ from benchmarks.capture_feasibility import arm_geometry, scene_of
 from benchmarks.common import device_name
 from benchmarks.scripted_baseline import first_episodes
 from mjx_debris import config as config_lib
+from mjx_debris import controller as C
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import model
@@ -92,24 +96,67 @@ def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: floa
     return plan
 
 
-def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float):
-    """act(state, path) -> action for one env: the twist that tracks the path in time (module docstring)."""
-    robot, period = env.robot, segment_steps * env.cfg.control_period
+def path_reference(env: E.Env, segment_steps: int):
+    """reference(state, path) -> the path's angles and their rate at the state's next agent step, one waypoint per
+    `segment_steps` agent steps."""
+    period = segment_steps * env.cfg.control_period
 
-    def act(state: E.State, path: jnp.ndarray) -> jnp.ndarray:
-        phi = state.data.qpos[robot.idx.arm_qpos]
+    def reference(state: E.State, path: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
         u = jnp.minimum((state.episode_length + 1) / segment_steps, path.shape[0] - 1.0)
         i = jnp.floor(u).astype(jnp.int32)
         j = jnp.minimum(i + 1, path.shape[0] - 1)
-        reference = path[i] + (u - i) * (path[j] - path[i])
         rate = jnp.where(u < path.shape[0] - 1, (path[j] - path[i]) / period, 0.0)
-        twist = planner.arm_jacobians(env, state.data)[0] @ (gain * (reference - phi) + rate)
+        return path[i] + (u - i) * (path[j] - path[i]), rate
+
+    return reference
+
+
+def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, internal: bool = False):
+    """act(state, path) -> action for one env: the twist that tracks the path in time (module docstring); with
+    `internal`, a 7th entry: the joint rate's part along the null vector Z (eq. 15) as the internal motion rate."""
+    robot, reference_of = env.robot, path_reference(env, segment_steps)
+
+    def act(state: E.State, path: jnp.ndarray) -> jnp.ndarray:
+        reference, rate = reference_of(state, path)
+        phi = state.data.qpos[robot.idx.arm_qpos]
+        jac = planner.arm_jacobians(env, state.data)[0]
+        joint_rate = gain * (reference - phi) + rate
+        twist = jac @ joint_rate
         frames = K.forward_kinematics(robot, state.data.qpos)
         clear, out = planner.link_clearances(env, state, frames)
-        return planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, planner.SAFE,
-                                      planner.SPIN_WEIGHT)
+        action = planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, planner.SAFE,
+                                        planner.SPIN_WEIGHT)
+        return jnp.append(action, C.null_vector(jac) @ joint_rate) if internal else action
 
     return act
+
+
+def tracking_errors(env: E.Env, act, reference_of, keys, paths) -> dict:
+    """Per env and agent step of its first episode: the joint error |reference - phi| after the step to the reference
+    that step aimed at, and its part |Z^T (reference - phi)| along the null vector Z (eq. 15) of the coupled ee
+    Jacobian, the part that no ee twist commands; the ee's distance from where the plan's first-order base model
+    puts it at those angles; `live` false from the step that ends the episode on."""
+    arm = env.robot.idx.arm_qpos
+
+    def one(key, path):
+        start = env.reset(key)
+        scene = scene_of(env, start)
+
+        def step(carry, _):
+            state, ended = carry
+            reference = reference_of(state, path)[0]
+            state = env.step(state, act(state, path))
+            done = ended | state.terminated | state.truncated
+            error = reference - state.data.qpos[arm]
+            z = C.null_vector(planner.arm_jacobians(env, state.data)[0])
+            ee = K.forward_kinematics(env.robot, state.data.qpos)[-1, :3, 3]
+            model_gap = jnp.linalg.norm(arm_geometry(env, scene, state.data.qpos[arm])[0] - ee)
+            return (state, done), {"error": jnp.linalg.norm(error), "along_z": jnp.abs(z @ error),
+                                   "model_gap": model_gap, "live": ~done}
+
+        return jax.lax.scan(step, (start, jnp.array(False)), None, length=env.cfg.episode_steps)[1]
+
+    return {k: np.asarray(v) for k, v in jax.jit(jax.vmap(one))(keys, paths).items()}
 
 
 def main():
@@ -125,6 +172,9 @@ def main():
     p.add_argument("--gain", type=float, default=2.0, help="1/s, on the angle error to the reference")
     p.add_argument("--barrier", type=float, default=planner.BARRIER, help="the detour's barrier rate (1/s, > 0)")
     p.add_argument("--k-lambda", type=float, help="replaces controller.k_lambda, the nullspace gain of eq. (16)")
+    p.add_argument("--internal-rate", action="store_true",
+                   help="also command the path's self-motion (the env action's 7th entry, the internal motion rate)")
+    p.add_argument("--trace", action="store_true", help="also trace the joint error to the path, split along Z")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
@@ -142,8 +192,9 @@ def main():
     found, paths, _ = jax.block_until_ready(jax.jit(jax.vmap(plan))(jax.jit(jax.vmap(env.reset))(keys), plan_keys))
     seconds = time.perf_counter() - t0
     found = np.asarray(found)
+    tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate)
     success, collided, _, closest = (np.asarray(x) for x in first_episodes(
-        env, path_tracker(env, a.segment_steps, a.gain, a.barrier), keys, cfg.td3.gamma, plans=paths)[:4])
+        env, tracker, keys, cfg.td3.gamma, plans=paths)[:4])
     outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
     rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
     table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
@@ -158,9 +209,26 @@ def main():
     if timeouts.any():
         print(f"  timeouts' closest approach to the capture point (10/50/90th percentile): "
               f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
+    if a.trace:
+        r = tracking_errors(env, tracker, path_reference(env, a.segment_steps), keys, paths)
+        error = np.where(r["live"], r["error"], 0.0)
+        worst = np.argmax(error, axis=1)
+        last = np.maximum(np.sum(r["live"], axis=1) - 1, 0)  # the last step before the episode's end
+        share = r["along_z"][np.arange(a.envs), worst] / np.maximum(error.max(axis=1), 1e-12)
+        every = (r["along_z"] / np.maximum(r["error"], 1e-12))[r["live"] & (r["error"] > 0.05) & found[:, None]]
+        print(f"  joint error to the path, with a path (median over envs): its largest in the episode (rad), and "
+              f"the share of it along Z; all steps with an error over 0.05 rad: median share "
+              f"{np.median(every):.2f} of {every.size}")
+        for o in rates:
+            group = found & (outcome == o)
+            if group.any():
+                print(f"    {o} ({group.sum()}): {np.median(error.max(axis=1)[group]):.3f} rad, "
+                      f"share along Z {np.median(share[group]):.2f}; the ee's distance from the base model's ee "
+                      f"at the end {np.median(r['model_gap'][np.arange(a.envs), last][group]):.3f} m")
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
                       "gain": a.gain, "barrier": a.barrier, "k_lambda": cfg.controller.k_lambda,
+                      "internal_rate": a.internal_rate,
                       "paths_found": int(found.sum()),
                       "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))

@@ -137,12 +137,14 @@ def init_state(robot: Robot, d: mjx.Data) -> ControllerState:
 
 
 def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data, g_target: jaxlie.SE3,
-            target_twist: jnp.ndarray,
-            grad_obstacle: jnp.ndarray | None = None) -> tuple[jnp.ndarray, ControllerState, dict]:
+            target_twist: jnp.ndarray, grad_obstacle: jnp.ndarray | None = None,
+            internal_rate: jnp.ndarray | None = None) -> tuple[jnp.ndarray, ControllerState, dict]:
     """Joint torques from eqs. (8)-(22) and the feedback transformation (module docstring).
 
     `target_twist` is the target frame's body twist (the agent's action of eq. 29; zero for a fixed target).
     `grad_obstacle` (obstacle_gradient), when given, adds -controller.obstacle_gain Z^T grad_obstacle to u_ns.
+    `internal_rate`, when given, is a commanded rate v_ref (rad/s) of the internal motion: the damping -K_v v of
+    eq. (17) becomes -K_v (v - v_ref) (not in the paper; the ee twist cannot command the one self-motion).
     Returns torques clipped to the motor limits, the new state and diagnostics.
     """
     dt = robot.mjx.opt.timestep
@@ -177,7 +179,8 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
 
     z = null_vector(j_ee)
     v_int = z @ phid  # internal motion v, N phid = Z v
-    u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * v_int  # eqs. (16)-(18)
+    v_ref = 0.0 if internal_rate is None else internal_rate
+    u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * (v_int - v_ref)  # eqs. (16)-(18)
     if grad_obstacle is not None:
         u_ns = u_ns - cfg.obstacle_gain * z @ grad_obstacle
     phidd = j_pinv @ (a_des - jdot_phid) + z * u_ns
@@ -223,19 +226,22 @@ def refresh_gradient(robot: Robot, state: ControllerState, d: mjx.Data) -> Contr
 
 def controlled_step(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data,
                     g_target: jaxlie.SE3, target_twist: jnp.ndarray,
-                    grad_obstacle: jnp.ndarray | None = None) -> tuple[mjx.Data, ControllerState, dict]:
+                    grad_obstacle: jnp.ndarray | None = None,
+                    internal_rate: jnp.ndarray | None = None) -> tuple[mjx.Data, ControllerState, dict]:
     """One physics step under the controller. `d` must hold the position stage of its qpos (mjx.forward
     at reset; after an RK4 step, the last stage's kinematics, O(dt^2) from the new state)."""
     if cfg.gradient_every_substep:
         state = refresh_gradient(robot, state, d)
-    tau, state, info = control(robot, cfg, state, d, g_target, target_twist, grad_obstacle)
+    tau, state, info = control(robot, cfg, state, d, g_target, target_twist, grad_obstacle, internal_rate)
     return mjx.step(robot.mjx, d.replace(ctrl=tau)), state, info
 
 
 def control_period(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data,
-                   g_target: jaxlie.SE3, target_twist: jnp.ndarray, substeps: int, clearances=None):
-    """`substeps` physics steps toward one target; the gradients are refreshed once at the start, the obstacle's
-    (obstacle_gradient) only when `clearances` is given and controller.obstacle_gain > 0.
+                   g_target: jaxlie.SE3, target_twist: jnp.ndarray, substeps: int, clearances=None,
+                   internal_rate: jnp.ndarray | None = None):
+    """`substeps` physics steps toward one target (and `internal_rate`, see `control`); the gradients are refreshed
+    once at the start, the obstacle's (obstacle_gradient) only when `clearances` is given and
+    controller.obstacle_gain > 0.
 
     Returns the final data and state and the per-substep diagnostics stacked along axis 0.
     """
@@ -246,7 +252,7 @@ def control_period(robot: Robot, cfg: ControllerConfig, state: ControllerState, 
 
     def body(carry, _):
         d, state = carry
-        d, state, info = controlled_step(robot, cfg, state, d, g_target, target_twist, grad_obstacle)
+        d, state, info = controlled_step(robot, cfg, state, d, g_target, target_twist, grad_obstacle, internal_rate)
         return (d, state), info
 
     (d, state), info = jax.lax.scan(body, (d, state), None, length=substeps)

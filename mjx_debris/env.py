@@ -4,7 +4,8 @@ One agent step: action a in [-1, 1]^6 (through `planner.shield` with EnvConfig.s
 V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) from the current ee pose ->
 `substeps` controller/physics steps (controller.control_period) -> capture point moves (tasks) -> observations
 s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
-inside `step`.
+inside `step`. A 7th action entry, when given, is a commanded internal motion rate (rad/s; `controller.control`'s
+internal_rate, not in the paper): the agents of this package act with 6, `benchmarks/path_teacher.py` with 7.
 
 Choices the paper leaves open (GUIDE.md section 4):
 - theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of the
@@ -294,6 +295,11 @@ class Env:
     def _step(self, state: State, action: jnp.ndarray) -> State:
         cfg, robot = self.cfg, self.robot
         key, k_walk, k_reset = jax.random.split(state.key, 3)
+        if action.shape not in ((6,), (7,)):
+            raise ValueError(f"an env action has 6 entries (the ee twist) or 7 (and the internal motion rate), "
+                             f"not shape {action.shape}")
+        internal_rate = action[6] if action.shape == (7,) else None
+        action = action[:6]
         if self.shield is not None:
             action = self.shield(state, action)
         twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale
@@ -306,7 +312,7 @@ class Env:
                                       cfg.task.box_half_size)
 
         d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
-                                         self.substeps, box_clearances if self.task == 2 else None)
+                                         self.substeps, box_clearances if self.task == 2 else None, internal_rate)
         if self.task == 1:
             t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.shoulder, cfg.control_period)
         d = self._write_mocap(d, t)

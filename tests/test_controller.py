@@ -17,9 +17,10 @@ BATCH, SUBSTEPS, PERIODS = 32, 20, 40  # 40 control periods of 0.1 s = 4 s per r
 
 
 def make_rollout(robot, cfg, compiler_options=None):
-    """Rollout of PERIODS control periods toward a target moving at constant world velocity."""
+    """Rollout of PERIODS control periods toward a target moving at constant world velocity, the internal motion
+    commanded at `internal_rate` (rad/s; zero: the paper's controller)."""
 
-    def run(d, state, target_pos, target_quat, target_vel, t0):
+    def run(d, state, target_pos, target_quat, target_vel, t0, internal_rate):
         rot = jaxlie.SO3(target_quat)
         twist = jnp.concatenate([rot.inverse() @ target_vel, jnp.zeros(3)])  # target's body twist
 
@@ -27,7 +28,7 @@ def make_rollout(robot, cfg, compiler_options=None):
             d, state = carry
             t = t0 + (k + 1) * SUBSTEPS * robot.mjx.opt.timestep
             g_t = jaxlie.SE3.from_rotation_and_translation(rot, target_pos + target_vel * t)
-            d, state, info = C.control_period(robot, cfg, state, d, g_t, twist, SUBSTEPS)
+            d, state, info = C.control_period(robot, cfg, state, d, g_t, twist, SUBSTEPS, internal_rate=internal_rate)
             return (d, state), info
 
         (d, state), info = jax.lax.scan(period, (d, state), jnp.arange(PERIODS))
@@ -65,7 +66,8 @@ def test_converges_from_random_starts(setup):
     start, rollout = setup
     phi0, pos, quat = reachable_targets(start, np.random.default_rng(0))
     d, state, _, _ = start(jnp.asarray(phi0, jnp.float32))
-    _, _, info = rollout(d, state, jnp.asarray(pos), jnp.asarray(quat), jnp.zeros((BATCH, 3)), jnp.zeros(BATCH))
+    _, _, info = rollout(d, state, jnp.asarray(pos), jnp.asarray(quat), jnp.zeros((BATCH, 3)), jnp.zeros(BATCH),
+                         jnp.zeros(BATCH))
     final_e = np.asarray(info["pose_error"][:, -1])
     final_p = np.asarray(info["position_error"][:, -1])
     assert np.all(final_e < 1e-4), final_e  # settle time 4 s (README)
@@ -81,7 +83,7 @@ def test_tracks_target_moving_at_2cm_per_s(setup):
     vel = rng.normal(size=(BATCH, 3))
     vel = 0.02 * vel / np.linalg.norm(vel, axis=1, keepdims=True)
     _, _, info = rollout(d, state, g0.translation(), g0.rotation().wxyz, jnp.asarray(vel, jnp.float32),
-                         jnp.zeros(BATCH))
+                         jnp.zeros(BATCH), jnp.zeros(BATCH))
     after_settle = np.asarray(info["position_error"][:, SUBSTEPS * 10:])  # after 1 s
     assert after_settle.max() < 0.01, after_settle.max()
 
@@ -96,7 +98,7 @@ def test_internal_motion_bounded_over_20_s(robot, setup):
     peak, pos = 0.0, g0.translation()
     for call in range(5):  # 5 x 4 s, the target going back and forth by 8 cm
         v = vel * (-1) ** call
-        d, state, info = rollout(d, state, pos, g0.rotation().wxyz, v, jnp.zeros(BATCH))
+        d, state, info = rollout(d, state, pos, g0.rotation().wxyz, v, jnp.zeros(BATCH), jnp.zeros(BATCH))
         pos = pos + v * PERIODS * SUBSTEPS * robot.mjx.opt.timestep
         peak = max(peak, float(jnp.abs(info["internal_motion"]).max()))
         assert np.all(np.isfinite(np.asarray(info["pose_error"])))
@@ -111,7 +113,7 @@ def test_singularity_field_keeps_manipulability_up(robot, setup):
     d, state, g0, _ = start(jnp.asarray(HOME + rng.uniform(-0.3, 0.3, (BATCH, 7)), jnp.float32))
     g0 = jaxlie.SE3(g0)
     far = g0.translation() + jnp.asarray([1.0, 0.0, 0.8])
-    args = (d, state, far, g0.rotation().wxyz, jnp.zeros((BATCH, 3)), jnp.zeros(BATCH))
+    args = (d, state, far, g0.rotation().wxyz, jnp.zeros((BATCH, 3)), jnp.zeros(BATCH), jnp.zeros(BATCH))
     _, _, info_on = rollout(*args)
     _, _, info_off = make_rollout(robot, C.ControllerConfig(singularity_avoidance=False))(*args)
     lam_on = np.asarray(info_on["manipulability"])
@@ -120,6 +122,27 @@ def test_singularity_field_keeps_manipulability_up(robot, setup):
     assert lam_on.min() > 0.005, lam_on.min()  # floor documented in README
     assert np.median(lam_off.min(axis=1)) < 0.5 * np.median(lam_on.min(axis=1))
     assert np.asarray(info_on["field_active"]).any()
+
+
+def test_commanded_internal_rate_moves_the_joints_and_holds_the_ee(robot, setup):
+    """controller.control's internal_rate (not in the paper): at 0.2 rad/s for 4 s toward the start pose, the joints
+    (MJX's qpos) travel along the self-motion while the ee (MJX's kinematics) stays at its pose; at rate 0 they
+    stay. Measured: median joint travel 0.78 rad against 0.02 rad, the ee within 2e-6 m and 4e-6 rad (batch 32)."""
+    start, rollout = setup
+    phi0 = jnp.asarray(HOME + np.random.default_rng(4).uniform(-0.3, 0.3, (BATCH, 7)), jnp.float32)
+    d, state, g0, _ = start(phi0)
+    g0 = jaxlie.SE3(g0)
+    travel, worst = {}, {}
+    for rate in (0.0, 0.2):
+        end, _, info = rollout(d, state, g0.translation(), g0.rotation().wxyz, jnp.zeros((BATCH, 3)),
+                               jnp.zeros(BATCH), jnp.full(BATCH, rate))
+        travel[rate] = np.linalg.norm(np.asarray(end.qpos[:, robot.idx.arm_qpos] - phi0), axis=1)
+        worst[rate] = (float(np.max(info["position_error"])), float(np.max(info["orientation_error"])))
+    print(f"median joint travel {np.median(travel[0.0]):.3f} -> {np.median(travel[0.2]):.3f} rad; largest ee position "
+          f"and orientation errors by rate {worst}")
+    assert np.all(travel[0.2] > 0.5) and np.all(travel[0.0] < 0.1), (travel[0.0], travel[0.2])
+    for position, orientation in worst.values():
+        assert position < 5e-3 and orientation < 0.02, worst
 
 
 def test_exp_map_target():

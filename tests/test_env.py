@@ -54,6 +54,12 @@ def test_config_problems(robot):
         E.make_env(robot, E.EnvConfig(task=T.TaskConfig(reach_radius=0.5)), C.ControllerConfig(), task=1)
 
 
+def test_action_of_another_size_is_one_clear_error(env1, started):
+    env, _, _ = env1
+    with pytest.raises(ValueError, match=r"6 entries \(the ee twist\) or 7 .* not shape \(5,\)"):
+        jax.eval_shape(jax.vmap(env.step), started, jnp.zeros((BATCH, 5)))
+
+
 def test_observation_sizes_and_layout(env1, started):
     env, _, _ = env1
     s = started
