@@ -135,14 +135,15 @@ def test_commanded_internal_rate_moves_the_joints_and_holds_the_ee(robot, setup)
     travel, worst = {}, {}
     for rate in (0.0, 0.2):
         end, _, info = rollout(d, state, g0.translation(), g0.rotation().wxyz, jnp.zeros((BATCH, 3)),
-                               jnp.zeros(BATCH), jnp.full(BATCH, rate))
+                               jnp.zeros(BATCH), jnp.full(BATCH, rate, jnp.float32))
         travel[rate] = np.linalg.norm(np.asarray(end.qpos[:, robot.idx.arm_qpos] - phi0), axis=1)
         worst[rate] = (float(np.max(info["position_error"])), float(np.max(info["orientation_error"])))
     print(f"median joint travel {np.median(travel[0.0]):.3f} -> {np.median(travel[0.2]):.3f} rad; largest ee position "
           f"and orientation errors by rate {worst}")
     assert np.all(travel[0.2] > 0.5) and np.all(travel[0.0] < 0.1), (travel[0.0], travel[0.2])
     for position, orientation in worst.values():
-        assert position < 5e-3 and orientation < 0.02, worst
+        assert position < 1e-4 and orientation < 1e-4, worst
+    assert rollout.compiles() == 1  # the rates are float32 as the other tests' zeros (a weak-typed 0.2 recompiles)
 
 
 def test_exp_map_target():
