@@ -12,13 +12,14 @@ one waypoint per `segment_steps` agent steps, the twist is J (gain (reference - 
 coupled ee Jacobian of `planner.arm_jacobians`, through the detour's barrier on the link points (`planner.
 barrier_action`, rate `barrier` > 0). The twist carries 6 of the 7 joint rates: the controller
 resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed unless `--internal-rate`
-commands it too (the env action's 7th entry).
+commands it too (the env action's 7th entry). With `--handover`, the detour planner (`planner.detour`) steers the
+ee from where it is once the path's time is up, and from the start where no path was found.
 
 Prints how many paths were found and the episodes' outcomes split by that (with `--trace`, the joint error to the
 path and its part along the self-motion); last, one JSON line.
 Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
        [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K] [--internal-rate]
-       [--trace]
+       [--trace] [--handover]
 """
 
 import argparse
@@ -111,12 +112,17 @@ def path_reference(env: E.Env, segment_steps: int):
     return reference
 
 
-def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, internal: bool = False):
-    """act(state, path) -> action for one env: the twist that tracks the path in time (module docstring); with
-    `internal`, a 7th entry: the joint rate's part along the null vector Z (eq. 15) as the internal motion rate."""
+def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, internal: bool = False,
+                 handover: bool = False):
+    """act(state, (path, found)) -> action for one env: the twist that tracks the path in time (module docstring);
+    with `internal`, a 7th entry: the joint rate's part along the null vector Z (eq. 15) as the internal motion rate;
+    with `handover`, the detour planner's action (`planner.detour`, internal rate 0) once the path's time is up, and
+    from the start where no path was found."""
     robot, reference_of = env.robot, path_reference(env, segment_steps)
+    detour = planner.detour(env)
 
-    def act(state: E.State, path: jnp.ndarray) -> jnp.ndarray:
+    def act(state: E.State, plan: tuple[jnp.ndarray, jnp.ndarray]) -> jnp.ndarray:
+        path, found = plan
         reference, rate = reference_of(state, path)
         phi = state.data.qpos[robot.idx.arm_qpos]
         jac = planner.arm_jacobians(env, state.data)[0]
@@ -126,26 +132,31 @@ def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, in
         clear, out = planner.link_clearances(env, state, frames)
         action = planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, planner.SAFE,
                                         planner.SPIN_WEIGHT)
-        return jnp.append(action, C.null_vector(jac) @ joint_rate) if internal else action
+        internal_rate = C.null_vector(jac) @ joint_rate
+        if handover:
+            path_done = ~found | (state.episode_length + 1 >= (path.shape[0] - 1) * segment_steps)
+            action = jnp.where(path_done, detour(state), action)
+            internal_rate = jnp.where(path_done, 0.0, internal_rate)
+        return jnp.append(action, internal_rate) if internal else action
 
     return act
 
 
-def tracking_errors(env: E.Env, act, reference_of, keys, paths) -> dict:
+def tracking_errors(env: E.Env, act, reference_of, keys, plans) -> dict:
     """Per env and agent step of its first episode: the joint error |reference - phi| after the step to the reference
     that step aimed at, and its part |Z^T (reference - phi)| along the null vector Z (eq. 15) of the coupled ee
     Jacobian, the part that no ee twist commands; the ee's distance from where the plan's first-order base model
     puts it at those angles; `live` false from the step that ends the episode on."""
     arm = env.robot.idx.arm_qpos
 
-    def one(key, path):
+    def one(key, plan):
         start = env.reset(key)
         scene = scene_of(env, start)
 
         def step(carry, _):
             state, ended = carry
-            reference = reference_of(state, path)[0]
-            state = env.step(state, act(state, path))
+            reference = reference_of(state, plan[0])[0]
+            state = env.step(state, act(state, plan))
             done = ended | state.terminated | state.truncated
             error = reference - state.data.qpos[arm]
             z = C.null_vector(planner.arm_jacobians(env, state.data)[0])
@@ -156,7 +167,7 @@ def tracking_errors(env: E.Env, act, reference_of, keys, paths) -> dict:
 
         return jax.lax.scan(step, (start, jnp.array(False)), None, length=env.cfg.episode_steps)[1]
 
-    return {k: np.asarray(v) for k, v in jax.jit(jax.vmap(one))(keys, paths).items()}
+    return {k: np.asarray(v) for k, v in jax.jit(jax.vmap(one))(keys, plans).items()}
 
 
 def main():
@@ -175,6 +186,8 @@ def main():
     p.add_argument("--internal-rate", action="store_true",
                    help="also command the path's self-motion (the env action's 7th entry, the internal motion rate)")
     p.add_argument("--trace", action="store_true", help="also trace the joint error to the path, split along Z")
+    p.add_argument("--handover", action="store_true",
+                   help="once the path's time is up, the detour planner steers the ee from where it is")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
@@ -192,9 +205,9 @@ def main():
     found, paths, _ = jax.block_until_ready(jax.jit(jax.vmap(plan))(jax.jit(jax.vmap(env.reset))(keys), plan_keys))
     seconds = time.perf_counter() - t0
     found = np.asarray(found)
-    tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate)
+    tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate, a.handover)
     success, collided, _, closest = (np.asarray(x) for x in first_episodes(
-        env, tracker, keys, cfg.td3.gamma, plans=paths)[:4])
+        env, tracker, keys, cfg.td3.gamma, plans=(paths, found))[:4])
     outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
     rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
     table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
@@ -210,7 +223,7 @@ def main():
         print(f"  timeouts' closest approach to the capture point (10/50/90th percentile): "
               f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
     if a.trace:
-        r = tracking_errors(env, tracker, path_reference(env, a.segment_steps), keys, paths)
+        r = tracking_errors(env, tracker, path_reference(env, a.segment_steps), keys, (paths, found))
         error = np.where(r["live"], r["error"], 0.0)
         worst = np.argmax(error, axis=1)
         last = np.maximum(np.sum(r["live"], axis=1) - 1, 0)  # the last step before the episode's end
@@ -228,7 +241,7 @@ def main():
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
                       "gain": a.gain, "barrier": a.barrier, "k_lambda": cfg.controller.k_lambda,
-                      "internal_rate": a.internal_rate,
+                      "internal_rate": a.internal_rate, "handover": a.handover,
                       "paths_found": int(found.sum()),
                       "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))
