@@ -187,7 +187,8 @@ def main():
                    help="also command the path's self-motion (the env action's 7th entry, the internal motion rate)")
     p.add_argument("--trace", action="store_true", help="also trace the joint error to the path, split along Z")
     p.add_argument("--handover", action="store_true",
-                   help="once the path's time is up, the detour planner steers the ee from where it is")
+                   help="once the path's time is up (from the start where no path was found), the detour "
+                        "planner steers the ee from where it is")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
