@@ -13,13 +13,14 @@ coupled ee Jacobian of `planner.arm_jacobians`, through the detour's barrier on 
 barrier_action`, rate `barrier` > 0). The twist carries 6 of the 7 joint rates: the controller
 resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed unless `--internal-rate`
 commands it too (the env action's 7th entry). With `--handover`, the detour planner (`planner.detour`) steers the
-ee from where it is once the path's time is up, and from the start where no path was found.
+ee from where it is once the path's time is up, and from the start where no path was found; with `--replan-at`, a
+second path is planned from the state reached at that step and tracked before the handover.
 
 Prints how many paths were found and the episodes' outcomes split by that (with `--trace`, the joint error to the
 path and its part along the self-motion); last, one JSON line.
 Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
        [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K] [--internal-rate]
-       [--trace] [--handover]
+       [--trace] [--handover] [--replan-at STEP] [--replan-waypoints 4]
 """
 
 import argparse
@@ -35,7 +36,7 @@ import optax
 
 from benchmarks.capture_feasibility import arm_geometry, scene_of
 from benchmarks.common import device_name
-from benchmarks.scripted_baseline import first_episodes
+from benchmarks.scripted_baseline import episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -98,12 +99,12 @@ def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: floa
 
 
 def path_reference(env: E.Env, segment_steps: int):
-    """reference(state, path) -> the path's angles and their rate at the state's next agent step, one waypoint per
-    `segment_steps` agent steps."""
+    """reference(state, path, start) -> the path's angles and their rate at the state's next agent step, one
+    waypoint per `segment_steps` agent steps from agent step `start` of the episode on."""
     period = segment_steps * env.cfg.control_period
 
-    def reference(state: E.State, path: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-        u = jnp.minimum((state.episode_length + 1) / segment_steps, path.shape[0] - 1.0)
+    def reference(state: E.State, path: jnp.ndarray, start) -> tuple[jnp.ndarray, jnp.ndarray]:
+        u = jnp.clip((state.episode_length + 1 - start) / segment_steps, 0.0, path.shape[0] - 1.0)
         i = jnp.floor(u).astype(jnp.int32)
         j = jnp.minimum(i + 1, path.shape[0] - 1)
         rate = jnp.where(u < path.shape[0] - 1, (path[j] - path[i]) / period, 0.0)
@@ -114,16 +115,16 @@ def path_reference(env: E.Env, segment_steps: int):
 
 def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, internal: bool = False,
                  handover: bool = False):
-    """act(state, (path, found)) -> action for one env: the twist that tracks the path in time (module docstring);
-    with `internal`, a 7th entry: the joint rate's part along the null vector Z (eq. 15) as the internal motion rate;
-    with `handover`, the detour planner's action (`planner.detour`, internal rate 0) once the path's time is up, and
-    from the start where no path was found."""
+    """act(state, (path, found, start)) -> action for one env: the twist that tracks the path in time from agent step
+    `start` on (module docstring); with `internal`, a 7th entry: the joint rate's part along the null vector Z
+    (eq. 15) as the internal motion rate; with `handover`, the detour planner's action (`planner.detour`, internal
+    rate 0) once the path's time is up, and from the start where no path was found."""
     robot, reference_of = env.robot, path_reference(env, segment_steps)
     detour = planner.detour(env)
 
-    def act(state: E.State, plan: tuple[jnp.ndarray, jnp.ndarray]) -> jnp.ndarray:
-        path, found = plan
-        reference, rate = reference_of(state, path)
+    def act(state: E.State, plan: tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]) -> jnp.ndarray:
+        path, found, start = plan
+        reference, rate = reference_of(state, path, start)
         phi = state.data.qpos[robot.idx.arm_qpos]
         jac = planner.arm_jacobians(env, state.data)[0]
         joint_rate = gain * (reference - phi) + rate
@@ -134,12 +135,30 @@ def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, in
                                         planner.SPIN_WEIGHT)
         internal_rate = C.null_vector(jac) @ joint_rate
         if handover:
-            path_done = ~found | (state.episode_length + 1 >= (path.shape[0] - 1) * segment_steps)
+            path_done = ~found | (state.episode_length + 1 - start >= (path.shape[0] - 1) * segment_steps)
             action = jnp.where(path_done, detour(state), action)
             internal_rate = jnp.where(path_done, 0.0, internal_rate)
         return jnp.append(action, internal_rate) if internal else action
 
     return act
+
+
+def replanned_episodes(env: E.Env, act, replan, replan_at: int, gamma: float, keys, plans, plan_keys):
+    """scripted_baseline.first_episodes' success, collided and closest distance with the policy act(state, plan),
+    where each env's plan is its row of `plans` until agent step `replan_at`, then replan(state, key)'s path from the
+    state reached then, tracked from that step on; also whether the first episode was still on at that step and
+    whether the second plan found a path."""
+
+    def one(key, plan, plan_key):
+        carry, head = first_episode_steps(env, lambda s: act(s, plan), episode_start(env, key), replan_at, gamma)
+        found, path, _ = replan(carry[0], plan_key)
+        live = ~carry[1]
+        second = (path, found, jnp.int32(replan_at))
+        carry, tail = first_episode_steps(env, lambda s: act(s, second), carry, env.cfg.episode_steps - replan_at,
+                                          gamma)
+        return head[0] + tail[0], head[1] + tail[1], carry[2], live, found
+
+    return jax.jit(jax.vmap(one))(keys, plans, plan_keys)
 
 
 def tracking_errors(env: E.Env, act, reference_of, keys, plans) -> dict:
@@ -155,7 +174,7 @@ def tracking_errors(env: E.Env, act, reference_of, keys, plans) -> dict:
 
         def step(carry, _):
             state, ended = carry
-            reference = reference_of(state, plan[0])[0]
+            reference = reference_of(state, plan[0], plan[2])[0]
             state = env.step(state, act(state, plan))
             done = ended | state.terminated | state.truncated
             error = reference - state.data.qpos[arm]
@@ -189,6 +208,10 @@ def main():
     p.add_argument("--handover", action="store_true",
                    help="once the path's time is up (from the start where no path was found), the detour "
                         "planner steers the ee from where it is")
+    p.add_argument("--replan-at", type=int, metavar="STEP",
+                   help="with --handover: at this agent step, plan again from the state reached (where the first "
+                        "episode is still on), track that path, then hand over")
+    p.add_argument("--replan-waypoints", type=int, default=4, help="waypoints of the path planned at --replan-at")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
@@ -199,6 +222,9 @@ def main():
         env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
     except ValueError as e:
         p.error(str(e))
+    steps = env.cfg.episode_steps
+    if a.replan_at is not None and not (a.handover and not a.trace and 0 < a.replan_at < steps):
+        p.error(f"--replan-at {a.replan_at}: needs --handover, no --trace, and a step in 1..{steps - 1} of the episode")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     plan_keys = jax.random.split(jax.random.PRNGKey(a.seed + 1), a.envs)
     plan = path_planner(env, a.waypoints, a.iters, a.starts, a.safe, a.tolerance)
@@ -207,8 +233,15 @@ def main():
     seconds = time.perf_counter() - t0
     found = np.asarray(found)
     tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate, a.handover)
-    success, collided, _, closest = (np.asarray(x) for x in first_episodes(
-        env, tracker, keys, cfg.td3.gamma, plans=(paths, found))[:4])
+    first_plans = (paths, found, jnp.zeros(a.envs, jnp.int32))
+    if a.replan_at is None:
+        success, collided, _, closest = (np.asarray(x) for x in first_episodes(
+            env, tracker, keys, cfg.td3.gamma, plans=first_plans)[:4])
+    else:
+        replan = path_planner(env, a.replan_waypoints, a.iters, a.starts, a.safe, a.tolerance)
+        success, collided, closest, live, refound = (np.asarray(x) for x in replanned_episodes(
+            env, tracker, replan, a.replan_at, cfg.td3.gamma, keys, first_plans,
+            jax.random.split(jax.random.PRNGKey(a.seed + 2), a.envs)))
     outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
     rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
     table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
@@ -219,12 +252,18 @@ def main():
           + ", ".join(f"{o} {r}" for o, r in rates.items()))
     for f, row in table.items():
         print(f"  {'with' if f else 'without'} a path: " + ", ".join(f"{o} {n}" for o, n in row.items()))
+    if a.replan_at is not None:
+        print(f"  replanned at step {a.replan_at} ({a.replan_waypoints} waypoints) in the {live.sum()} episodes "
+              f"still on: {(live & refound).sum()} paths found")
+        for f in (True, False):
+            print(f"    {'with' if f else 'without'} a second path: " + ", ".join(
+                f"{o} {int(np.sum(live & (refound == f) & (outcome == o)))}" for o in rates))
     timeouts = outcome == "timeout"
     if timeouts.any():
         print(f"  timeouts' closest approach to the capture point (10/50/90th percentile): "
               f"{np.percentile(closest[timeouts], [10, 50, 90]).round(3).tolist()} m")
     if a.trace:
-        r = tracking_errors(env, tracker, path_reference(env, a.segment_steps), keys, (paths, found))
+        r = tracking_errors(env, tracker, path_reference(env, a.segment_steps), keys, first_plans)
         error = np.where(r["live"], r["error"], 0.0)
         worst = np.argmax(error, axis=1)
         last = np.maximum(np.sum(r["live"], axis=1) - 1, 0)  # the last step before the episode's end
@@ -242,7 +281,8 @@ def main():
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
                       "gain": a.gain, "barrier": a.barrier, "k_lambda": cfg.controller.k_lambda,
-                      "internal_rate": a.internal_rate, "handover": a.handover,
+                      "internal_rate": a.internal_rate, "handover": a.handover, "replan_at": a.replan_at,
+                      "replan_waypoints": a.replan_waypoints,
                       "paths_found": int(found.sum()),
                       "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))

@@ -43,6 +43,31 @@ def touching_link(env: E.Env, obs_o: jnp.ndarray) -> jnp.ndarray:
     return jnp.argmin(E.pairwise_distances(link_pts, surf_pts).min(axis=1)) // env.cfg.n_l
 
 
+def episode_start(env: E.Env, key: jnp.ndarray):
+    """The carry of `first_episode_steps` at one env's reset: state, first episode ended, its closest distance, its
+    discounted returns, gamma^t."""
+    return env.reset(key), jnp.array(False), jnp.array(jnp.inf), jnp.zeros(2), jnp.array(1.0)
+
+
+def first_episode_steps(env: E.Env, policy, carry, steps: int, gamma: float):
+    """`steps` agent steps of one env under policy(state) from `carry` (`episode_start`'s): the carry after them,
+    and, where the first episode ended among them, its success, collided, length and the link nearest the box at
+    its last step (zeros where it did not)."""
+
+    def step(carry, _):
+        state, ended, closest, returns, weight = carry
+        state = env.step(state, policy(state))
+        done = state.terminated | state.truncated
+        closest = jnp.where(ended, closest, jnp.minimum(closest, state.metrics["distance"]))
+        returns = jnp.where(ended, returns, returns + weight * jnp.stack([state.reward_c, state.reward_o]))
+        record = (~ended & done, state.final["success"], state.terminated & ~state.final["success"],
+                  state.final["length"], touching_link(env, state.final_obs_o))
+        return (state, ended | done, closest, returns, weight * gamma), record
+
+    carry, (first, *record) = jax.lax.scan(step, carry, None, length=steps)
+    return carry, tuple(jnp.sum(jnp.where(first, x, 0)) for x in record)
+
+
 def first_episodes(env: E.Env, act, keys, gamma: float, plans=None):
     """Per env, of its first episode: success, collided, length, closest distance, the discounted returns
     sum_t gamma^t r_c(t), sum_t gamma^t r_o(t) (what Q_c and Q_o of eqs. (24), (40) estimate at the start), and
@@ -51,22 +76,9 @@ def first_episodes(env: E.Env, act, keys, gamma: float, plans=None):
 
     def one(key, planned):
         policy = act if plans is None else lambda s: act(s, planned)  # noqa: E731
-
-        def step(carry, _):
-            state, ended, closest, returns, weight = carry
-            state = env.step(state, policy(state))
-            done = state.terminated | state.truncated
-            closest = jnp.where(ended, closest, jnp.minimum(closest, state.metrics["distance"]))
-            returns = jnp.where(ended, returns, returns + weight * jnp.stack([state.reward_c, state.reward_o]))
-            record = (~ended & done, state.final["success"], state.terminated & ~state.final["success"],
-                      state.final["length"], touching_link(env, state.final_obs_o))
-            return (state, ended | done, closest, returns, weight * gamma), record
-
-        start = (env.reset(key), jnp.array(False), jnp.array(jnp.inf), jnp.zeros(2), jnp.array(1.0))
-        (_, _, closest, returns, _), (first, success, collided, length, link) = jax.lax.scan(
-            step, start, None, length=env.cfg.episode_steps)
-        pick = lambda x: jnp.sum(jnp.where(first, x, 0))
-        return pick(success), pick(collided), pick(length), closest, returns[0], returns[1], pick(link)
+        (_, _, closest, returns, _), (success, collided, length, link) = first_episode_steps(
+            env, policy, episode_start(env, key), env.cfg.episode_steps, gamma)
+        return success, collided, length, closest, returns[0], returns[1], link
 
     return jax.jit(jax.vmap(one))(keys, plans)
 
