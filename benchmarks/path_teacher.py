@@ -225,6 +225,8 @@ def main():
     steps = env.cfg.episode_steps
     if a.replan_at is not None and not (a.handover and not a.trace and 0 < a.replan_at < steps):
         p.error(f"--replan-at {a.replan_at}: needs --handover, no --trace, and a step in 1..{steps - 1} of the episode")
+    if not a.replan_waypoints >= 1:
+        p.error(f"--replan-waypoints {a.replan_waypoints}: must be >= 1")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     plan_keys = jax.random.split(jax.random.PRNGKey(a.seed + 1), a.envs)
     plan = path_planner(env, a.waypoints, a.iters, a.starts, a.safe, a.tolerance)
