@@ -135,8 +135,10 @@ def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib
 
 
 def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float:
-    """Episode-weighted `key` over the last `window` epochs of `task` that ended episodes, all seeds together."""
-    rows = [h for h in history if h["task"] == task and sum(h["episodes"]) > 0][-window:]
+    """Episode-weighted `key` over the episodes that ended in the last `window` epochs of `task`, all seeds together
+    (task 1's episodes all end in the same epoch, once every episode_steps / steps_per_epoch epochs)."""
+    rows = [h for h in history if h["task"] == task][-window:]
+    rows = [h for h in rows if sum(h["episodes"]) > 0]
     ended = np.array([h["episodes"] for h in rows], float)
     rate = np.nan_to_num(np.array([h[key] for h in rows], float))
     return float((rate * ended).sum() / max(ended.sum(), 1))

@@ -80,6 +80,17 @@ def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
     assert (tmp_path / "metrics.csv").read_text() == written
 
 
+def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
+    from mjx_debris.run import final_rate
+    # Task 1's synchronous episodes end every 10th epoch: the last 10 epochs (50-59) hold one such epoch.
+    history = [{"task": 1, "episodes": [256, 256] if e % 10 == 0 else [0, 0],
+                "success_rate": [e / 100, e / 50] if e % 10 == 0 else [float("nan")] * 2} for e in range(1, 60)]
+    assert final_rate(history, 1, "success_rate") == pytest.approx((0.5 + 1.0) / 2)
+    # Seeds weighted by their episodes: 3 of 4 and 1 of 1 make 4 of 5.
+    history += [{"task": 2, "episodes": [4, 1], "success_rate": [0.75, 1.0]}]
+    assert final_rate(history, 2, "success_rate") == pytest.approx(0.8)
+
+
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
     """Killed after task 2's first checkpoint, so that the resume restores a task-2 carry (buffers, envs, keys)
     and skips task 1 without compiling it."""
