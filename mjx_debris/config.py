@@ -71,6 +71,11 @@ class Config:
             if self.train.updates_per_epoch % self.td3.policy_delay:
                 out.append(f"train.updates_per_epoch={self.train.updates_per_epoch}: must be a multiple of "
                            f"td3.policy_delay={self.td3.policy_delay} (each epoch ends on an actor update)")
+            for name in ("task1_episodes", "task2_episodes"):
+                if getattr(self.train, name) < self.train.num_envs:
+                    out.append(f"train.{name}={getattr(self.train, name)}: fewer than one episode per env "
+                               f"(train.num_envs={self.train.num_envs}), so the task would end before its episodes "
+                               f"do; raise it to at least {self.train.num_envs}")
             if self.replay.capacity_per_env < self.replay.episodes_per_interval * self.env.episode_steps:
                 out.append(f"replay.capacity_per_env={self.replay.capacity_per_env}: must hold the last "
                            f"E_p episodes of an env (replay.episodes_per_interval * env.episode_steps = "

@@ -134,14 +134,16 @@ def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib
     return [p for p in made if p is not None]
 
 
-def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float:
+def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float | None:
     """Episode-weighted `key` over the episodes that ended in the last `window` epochs of `task`, all seeds together
     (task 1's episodes all end in the same epoch, once every episode_steps / steps_per_epoch epochs)."""
     rows = [h for h in history if h["task"] == task][-window:]
     rows = [h for h in rows if sum(h["episodes"]) > 0]
+    if not rows:
+        return None  # no episode ended (summary.json: null)
     ended = np.array([h["episodes"] for h in rows], float)
     rate = np.nan_to_num(np.array([h[key] for h in rows], float))
-    return float((rate * ended).sum() / max(ended.sum(), 1))
+    return float((rate * ended).sum() / ended.sum())
 
 
 def device_peak_gib() -> float | None:

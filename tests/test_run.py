@@ -89,6 +89,7 @@ def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
     # Seeds weighted by their episodes: 3 of 4 and 1 of 1 make 4 of 5.
     history += [{"task": 2, "episodes": [4, 1], "success_rate": [0.75, 1.0]}]
     assert final_rate(history, 2, "success_rate") == pytest.approx(0.8)
+    assert final_rate(history[:9], 1, "success_rate") is None  # no episode ended yet
 
 
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):

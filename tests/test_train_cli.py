@@ -44,6 +44,7 @@ def main_in_process(capsys, *args) -> tuple[int, str]:
     (["--td3.tau", "0"], "td3.tau=0.0: must be in (0, 1]"),
     (["--train.updates-per-epoch", "7"], "train.updates_per_epoch=7: must be a multiple of td3.policy_delay=2"),
     (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
+    (["--num-envs", "2048"], "train.task1_episodes=1500: fewer than one episode per env (train.num_envs=2048)"),
     (["--train.task2-demo-epochs", "-1"], "train.task2_demo_epochs=-1: must be an integer >= 0"),
     (["--env.k-c1", "-1"], "env.k_c1=-1.0: must be >= 0"),
     (["--env.zeta", "0"], "env.zeta=0.0: must be > 0"),
