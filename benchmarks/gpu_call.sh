@@ -1,22 +1,27 @@
 #!/usr/bin/env bash
-# The GPU numbers that benchmarks/RESULTS.md still lacks, in one device call (carry .whl, see ../shared/device):
-# the env curve against its raw ceiling (one process per batch), one agent step's anatomy, TF32 vs "highest"
-# tracking error, and the default config's epoch profile, side by side through benchmarks/parallel.sh.
-# Usage on the device:  bash benchmarks/gpu_call.sh [SECONDS]   (limit for all of it, default 520)
-# Each benchmark's log comes back as $OUT/N.log; the table lines are printed last.
+# The GPU numbers that benchmarks/RESULTS.md still lacks, one part per device call (carry .whl, filled by
+#   bash ../shared/device/wheels.sh jaxlie==1.5.0 jax-dataclasses tyro==1.0.17 docstring-parser typeguard shtab rich \
+#     markdown-it-py mdurl pygments typing-extensions tensorboardx==2.6.5 protobuf imageio==2.38.2
+# : the image lacks those pure-Python packages, and without them every benchmark fails at import).
+#   curve:  the env curve 1024-65536 against its raw ceiling in one process, so that no other benchmark compiles
+#           (and autotunes kernels on the card) while one is timed, as happened beside six others on 2026-12-21
+#   scaled: a learning run with 4x the default's envs, episodes and updates (the same epochs), the candidate GPU default
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|scaled [SECONDS]   (limit for the part, default 520)
+# The part's log (and for scaled the run's metrics.csv and summary.json) come back in $OUT; the table lines are printed.
 set -u
-limit=${1:-520}
+part=${1:?usage: gpu_call.sh curve|scaled [SECONDS]}
+limit=${2:-520}
+case $part in curve|scaled) ;; *) echo "gpu_call.sh: unknown part '$part' (curve or scaled)"; exit 2 ;; esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
-export PYTHONPATH=$PWD/.site:$PWD PYTHONUNBUFFERED=1
-logs=/tmp/gpu_call  # the lock file stays here: only the logs go to $OUT, which returns at most 8 files
-timeout "$limit" benchmarks/parallel.sh "$logs" \
-  'python -m benchmarks.env_throughput --batch 1024 --steps 5' \
-  'python -m benchmarks.env_throughput --batch 8192 --steps 5' \
-  'python -m benchmarks.env_throughput --batch 16384 --steps 5' \
-  'python -m benchmarks.env_throughput --batch 65536 --steps 5' \
-  'python -m benchmarks.step_anatomy --batch 8192 --task 2' \
-  'python -m benchmarks.controller_cost --batch 4096 --precision highest default' \
-  'python -m benchmarks.epoch_profile --epochs 3' >/dev/null 2>&1
-cp "$logs"/*.log "${OUT:-/tmp}"/
-grep -h -v -i -E 'warp|^[WIE][0-9]{4}|slow_operation|^\*+$|Very slow|^$' "$logs"/*.log
+export PYTHONPATH=$PWD/.site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+out=${OUT:-/tmp}
+case $part in
+  curve) timeout "$limit" python -m benchmarks.env_throughput --batch 1024 8192 16384 32768 65536 --steps 5 \
+           >"$out/curve.log" 2>&1 ;;
+  scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
+            --train.updates-per-epoch 2560 --out /tmp/scaled >"$out/scaled.log" 2>&1 ;;
+esac
+echo "exit $? at $(date +%T)"
+[ "$part" = scaled ] && cp /tmp/scaled/metrics.csv /tmp/scaled/summary.json "$out"/ 2>/dev/null
+grep -h -v -i -E 'warp|^[WIE][0-9]{4}|slow_operation|^\*+$|Very slow|^$' "$out/$part.log" | tail -40
