@@ -19,6 +19,9 @@ from mjx_debris.config import Config
 from mjx_debris.model import Robot
 
 ACTION_DIM = 6
+# metrics' action_at_bound: the share of executed action entries with |a| >= this, which a saturated actor's tanh
+# drives up (a classic TD3 failure); the warm-up's uniform random actions give 0.01
+ACTION_BOUND_FLAG = 0.99
 
 
 @struct.dataclass
@@ -110,6 +113,7 @@ class Task:
             "collisions": jnp.sum(done & s.terminated & ~s.final["success"] & ~s.metrics["nan"]),
             "self_collision_steps": jnp.sum(s.metrics["self_collision"]), "nan_resets": jnp.sum(s.metrics["nan"]),
             "distance": jnp.mean(s.metrics["distance"]),
+            "action_at_bound": jnp.mean(jnp.abs(action) >= ACTION_BOUND_FLAG),
         }
         c = c.replace(env=s, buffer=buffer, per=per, episode_id=c.episode_id + done.astype(jnp.int32), key=key)
         return c, stats
@@ -153,7 +157,8 @@ class Task:
             "return_o": per_episode(totals["return_o"]), "success_rate": per_episode(totals["successes"]),
             "collision_rate": per_episode(totals["collisions"]),
             "self_collision_steps": totals["self_collision_steps"], "nan_resets": totals["nan_resets"],
-            "distance": jnp.mean(stats["distance"]), "skipped_updates": jnp.sum(learn["skipped"]),
+            "distance": jnp.mean(stats["distance"]), "action_at_bound": jnp.mean(stats["action_at_bound"]),
+            "skipped_updates": jnp.sum(learn["skipped"]),
             "lambda": c.per.lam, "psi": c.per.psi, "priority_size": c.priority.size,
             **{k: jnp.mean(v) for k, v in learn.items() if k not in ("skipped", "actor_updated")},
         }

@@ -71,6 +71,13 @@ def test_task1_return_improves_over_random(trained):
     assert after["mean_distance"] < (1.0 - DISTANCE_CUT) * before["mean_distance"]
 
 
+def test_action_at_bound_is_the_uniform_share_in_the_warmup(trained):
+    """Warm-up actions are uniform on [-1, 1]: P(|a| >= 0.99) = 0.01, over 4 epochs x 16 envs x 10 steps x 6 entries
+    (standard deviation 0.0016); the bound is three of those."""
+    warmup = [h["action_at_bound"][0] for h in trained["history"][:CFG.train.warmup_epochs]]
+    assert abs(np.mean(warmup) - (1.0 - training.ACTION_BOUND_FLAG)) < 0.005, warmup
+
+
 def test_exploration_noise_moves_the_same_starts_elsewhere(trained):
     """evaluate.rollout with noise 0.1 (eval.py --noise): the trained policy from the same 32 starts ends at other
     distances than mu(s) alone, through the same compiled rollout."""
