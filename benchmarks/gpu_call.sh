@@ -6,12 +6,14 @@
 #   curve:  the env curve 1024-65536 against its raw ceiling in one process, so that no other benchmark compiles
 #           (and autotunes kernels on the card) while one is timed, as happened beside six others on 2026-12-21
 #   scaled: a learning run with 4x the default's envs, episodes and updates (the same epochs), the candidate GPU default
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|scaled [SECONDS]   (limit for the part, default 520)
+#   stall:  task 1 of four variants side by side, 8 seeds each (the default, a 6-epoch warm-up, actor step 3e-4,
+#           td3.saturation_penalty 1): which of them keeps every seed from stalling; the runs' metrics.csv come back
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|scaled|stall [SECONDS]   (limit for the part, default 520)
 # The part's log (and for scaled the run's metrics.csv and summary.json) come back in $OUT; the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|scaled [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|scaled|stall [SECONDS]}
 limit=${2:-520}
-case $part in curve|scaled) ;; *) echo "gpu_call.sh: unknown part '$part' (curve or scaled)"; exit 2 ;; esac
+case $part in curve|scaled|stall) ;; *) echo "gpu_call.sh: unknown part '$part' (curve, scaled or stall)"; exit 2 ;; esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
 export PYTHONPATH=$PWD/.site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -21,6 +23,15 @@ case $part in
            >"$out/curve.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled >"$out/scaled.log" 2>&1 ;;
+  stall) for v in "base" "warmup --train.warmup-epochs 6" "lr --td3.actor-lr 3e-4" "sat --td3.saturation-penalty 1.0"; do
+           set -- $v
+           name=$1; shift
+           timeout "$limit" python train.py --train.seeds 8 --train.task2-episodes 256 "$@" --out "/tmp/stall_$name" \
+             >"$out/stall_$name.log" 2>&1 &
+         done
+         wait
+         for v in base warmup lr sat; do cp "/tmp/stall_$v/metrics.csv" "$out/stall_$v.csv"; done
+         cat "$out"/stall_*.log >"$out/stall.log" ;;
 esac
 echo "exit $? at $(date +%T)"
 [ "$part" = scaled ] && cp /tmp/scaled/metrics.csv /tmp/scaled/summary.json "$out"/ 2>/dev/null

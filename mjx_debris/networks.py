@@ -22,11 +22,13 @@ class Actor(nn.Module):
     action_dim: int
 
     @nn.compact
-    def __call__(self, obs: jnp.ndarray) -> jnp.ndarray:
+    def __call__(self, obs: jnp.ndarray, pre_tanh: bool = False) -> jnp.ndarray:
+        """mu(s); with pre_tanh, the output layer's value z before the tanh (mu(s) = tanh(z))."""
         x = obs
         for i, width in enumerate(self.hidden):
             x = nn.relu(nn.Dense(width, name=f"hidden_{i}")(x))
-        return jnp.tanh(nn.Dense(self.action_dim, name="out")(x))
+        z = nn.Dense(self.action_dim, name="out")(x)
+        return z if pre_tanh else jnp.tanh(z)
 
 
 class Critic(nn.Module):

@@ -33,6 +33,9 @@ from flax import struct
 from mjx_debris.networks import Actor, Critic, apply_twin, init_twin
 
 
+SATURATION_EDGE = 2.0  # |z| where tanh(z) = 0.96 and its slope has fallen to 0.07: `TD3Config.saturation_penalty`
+
+
 @dataclasses.dataclass(frozen=True)
 class TD3Config:
     """TD3 hyperparameters. The paper gives only network sizes; the rest follow Fujimoto et al. (2018)."""
@@ -51,6 +54,10 @@ class TD3Config:
     capture_hidden: tuple[int, ...] = (400, 400)
     obstacle_hidden: tuple[int, ...] = (600, 600)
     max_grad_norm: float | None = None  # per-network global-norm gradient clipping; None: no clipping
+    # not in the paper: weight lambda of a saturation penalty, lambda * mean(max(|z| - SATURATION_EDGE, 0)^2) over the
+    # actor's pre-tanh outputs z, subtracted from the actor objective: zero on unsaturated actions, it restores the
+    # gradient that tanh's flat tails take away from a saturated actor; 0: no penalty
+    saturation_penalty: float = 0.0
     # task 2's new actor starts as the task-1 policy (its weights, zero weights on s_o) instead of at random
     task2_actor_from_task1: bool = False
     # the obstacle critics see concat(s_c, s_o) (joint angles and velocities, ee pose and twist) instead of s_o
@@ -98,6 +105,8 @@ class TD3Config:
             out.append(f"td3.imitation_weight={self.imitation_weight}: must be >= 0")
         if self.imitate_planner and not self.imitation_weight > 0:
             out.append("td3.imitate_planner=True: needs td3.imitation_weight > 0")
+        if not self.saturation_penalty >= 0:
+            out.append(f"td3.saturation_penalty={self.saturation_penalty}: must be >= 0")
         if self.max_grad_norm is not None and not self.max_grad_norm > 0:
             out.append(f"td3.max_grad_norm={self.max_grad_norm}: must be None or > 0")
         return out
@@ -325,8 +334,8 @@ def update(
 
     Metrics (float32 scalars): capture_critic_loss and capture_q (for a frozen pair: its TD loss and mean Q
     under the current policy's targets), obstacle_critic_loss and obstacle_q (when use_obstacle),
-    actor_objective (J of eq. (41) / (26), with the imitation term if any, before this step's actor update; absent
-    when update_actor=False),
+    actor_objective (J of eq. (41) / (26), with the imitation and saturation terms if any, before this step's
+    actor update; absent when update_actor=False),
     actor_updated, skipped.
     """
     critic_opt = _optimizer(config.critic_lr, config.max_grad_norm)
@@ -347,8 +356,7 @@ def update(
 
     actor_obs = _actor_input(batch.obs_c, batch.obs_o, use_obstacle)
 
-    def objective(actor_params):
-        action = state.actor_net.apply(actor_params, actor_obs)
+    def critic_objective(action):
         q_c = apply_twin(state.capture_net, capture.params, batch.obs_c, action).min(axis=0)
         if not use_obstacle:
             return jnp.mean(q_c)
@@ -360,6 +368,13 @@ def update(
         gap = jnp.sum((action - target) ** 2, axis=-1)
         cloning = jnp.sum(jnp.where(imitate, gap, 0.0)) / jnp.maximum(jnp.sum(imitate), 1)
         return jnp.mean(q) - config.imitation_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * cloning
+
+    def objective(actor_params):
+        if not config.saturation_penalty:
+            return critic_objective(state.actor_net.apply(actor_params, actor_obs))
+        z = state.actor_net.apply(actor_params, actor_obs, pre_tanh=True)
+        excess = jnp.maximum(jnp.abs(z) - SATURATION_EDGE, 0.0)
+        return critic_objective(jnp.tanh(z)) - config.saturation_penalty * jnp.mean(excess ** 2)
 
     def actor_step(_):
         j, grads = jax.value_and_grad(objective)(state.actor_params)

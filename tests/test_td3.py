@@ -279,6 +279,7 @@ def test_obstacle_critics_see_s_c_only_when_asked(task1_run, sees_c):
         ("max_grad_norm", 0.0, "td3.max_grad_norm=0.0: must be None or > 0"),
         ("imitation_weight", -0.5, "td3.imitation_weight=-0.5: must be >= 0"),
         ("imitate_planner", True, "td3.imitate_planner=True: needs td3.imitation_weight > 0"),
+        ("saturation_penalty", -1.0, "td3.saturation_penalty=-1.0: must be >= 0"),
     ],
 )
 def test_config_problems_single_fields(field, value, line):
@@ -354,3 +355,29 @@ def test_imitation_pulls_the_actor_to_the_marked_actions_only(task1_run):
     to_label = np.asarray(jnp.sum((mu - labels) ** 2, axis=-1))
     to_action = np.asarray(jnp.sum((mu - batch.action) ** 2, axis=-1))
     assert to_label.mean() < 0.1 * before.mean() and to_action.mean() > 0.5 * before.mean()
+
+
+def test_saturation_penalty_moves_only_saturated_outputs_toward_the_edge(task1_run):
+    """td3.saturation_penalty: with a constant critic (zero final kernels: no critic gradient) and an actor whose
+    pre-tanh output is its bias z (zero final kernel), J = -lambda * mean(max(|z| - 2, 0)^2), worked by hand, and
+    one actor step moves the biases beyond |z| = 2 toward 0 and leaves the others; without the penalty it moves none
+    (a fresh state: Adam's moments at 0)."""
+    state = task1_run[0][0]
+    z = np.array([5.0, -5.0, 3.0, 0.0, 1.0, -2.5], np.float32)
+    capture = state.capture.replace(params=with_out_layer(state.capture.params, np.zeros((2, 16, 1)), [[0.3], [0.3]]))
+    state = state.replace(actor_params=with_out_layer(state.actor_params, np.zeros((16, ACT)), z), capture=capture)
+    batch, key = make_batch(9, 0), jax.random.PRNGKey(9)
+
+    def step(weight):
+        flags = dict(config=dataclasses.replace(CFG, saturation_penalty=weight), train_capture=False,
+                     use_obstacle=False, update_actor=True)
+        return jax.jit(td3.update, static_argnames=tuple(flags))(state, batch, key, **flags)
+
+    after, metrics = step(2.0)
+    # excess (3, 3, 1, 0, 0, 0.5): mean of squares 19.25 / 6; the critic term is the bias 0.3
+    np.testing.assert_allclose(metrics["actor_objective"], 0.3 - 2.0 * 19.25 / 6, rtol=1e-6)
+    moved = np.asarray(after.actor_params["params"]["out"]["bias"]) - z
+    assert np.all(moved[[0, 2]] < 0) and np.all(moved[[1, 5]] > 0) and np.all(moved[[3, 4]] == 0)
+    unpenalized, metrics = step(0.0)
+    np.testing.assert_allclose(metrics["actor_objective"], 0.3, rtol=1e-6)
+    assert same(unpenalized.actor_params, state.actor_params)
