@@ -5,15 +5,20 @@
 # : the image lacks those pure-Python packages, and without them every benchmark fails at import).
 #   curve:  the env curve 1024-65536 against its raw ceiling in one process, so that no other benchmark compiles
 #           (and autotunes kernels on the card) while one is timed, as happened beside six others on 2026-12-21
+#   default: `python train.py` as a user runs it, alone on the card
 #   scaled: a learning run with 4x the default's envs, episodes and updates (the same epochs), the candidate GPU default
-#   stall:  task 1 of four variants side by side, 8 seeds each (the default, a 6-epoch warm-up, actor step 3e-4,
-#           td3.saturation_penalty 1): which of them keeps every seed from stalling; the runs' metrics.csv come back
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|scaled|stall [SECONDS]   (limit for the part, default 520)
-# The part's log (and for scaled the run's metrics.csv and summary.json) come back in $OUT; the table lines are printed.
+#   stall:  task 1 of four variants side by side, 8 seeds each (no saturation penalty; none and a 6-epoch warm-up;
+#           none and actor step 3e-4; the default, penalty 1): which keeps every seed from stalling; their metrics.csv
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|default|scaled|stall [SECONDS]   (limit for the part: 520)
+# The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
+# the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|scaled|stall [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|default|scaled|stall [SECONDS]}
 limit=${2:-520}
-case $part in curve|scaled|stall) ;; *) echo "gpu_call.sh: unknown part '$part' (curve, scaled or stall)"; exit 2 ;; esac
+case $part in
+  curve|default|scaled|stall) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, default, scaled or stall)"; exit 2 ;;
+esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
 export PYTHONPATH=$PWD/.site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -21,9 +26,11 @@ out=${OUT:-/tmp}
 case $part in
   curve) timeout "$limit" python -m benchmarks.env_throughput --batch 1024 8192 16384 32768 65536 --steps 5 \
            >"$out/curve.log" 2>&1 ;;
+  default) timeout "$limit" python train.py --out /tmp/default >"$out/default.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled >"$out/scaled.log" 2>&1 ;;
-  stall) for v in "base" "warmup --train.warmup-epochs 6" "lr --td3.actor-lr 3e-4" "sat --td3.saturation-penalty 1.0"; do
+  stall) off="--td3.saturation-penalty 0"
+         for v in "base $off" "warmup $off --train.warmup-epochs 6" "lr $off --td3.actor-lr 3e-4" "sat"; do
            set -- $v
            name=$1; shift
            timeout "$limit" python train.py --train.seeds 8 --train.task2-episodes 256 "$@" --out "/tmp/stall_$name" \
@@ -34,5 +41,7 @@ case $part in
          cat "$out"/stall_*.log >"$out/stall.log" ;;
 esac
 echo "exit $? at $(date +%T)"
-[ "$part" = scaled ] && cp /tmp/scaled/metrics.csv /tmp/scaled/summary.json "$out"/ 2>/dev/null
+case $part in
+  default|scaled) for f in metrics.csv summary.json; do cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null; done ;;
+esac
 grep -h -v -i -E 'warp|^[WIE][0-9]{4}|slow_operation|^\*+$|Very slow|^$' "$out/$part.log" | tail -40

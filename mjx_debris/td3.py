@@ -56,8 +56,9 @@ class TD3Config:
     max_grad_norm: float | None = None  # per-network global-norm gradient clipping; None: no clipping
     # not in the paper: weight lambda of a saturation penalty, lambda * mean(max(|z| - SATURATION_EDGE, 0)^2) over the
     # actor's pre-tanh outputs z, subtracted from the actor objective: zero on unsaturated actions, it restores the
-    # gradient that tanh's flat tails take away from a saturated actor; 0: no penalty
-    saturation_penalty: float = 0.0
+    # gradient that tanh's flat tails take away from a saturated actor (without it 3 of 8 task-1 seeds stalled with
+    # half their action entries at the bound; with it none, RESULTS.md "Seeds that stall"); 0: no penalty
+    saturation_penalty: float = 1.0
     # task 2's new actor starts as the task-1 policy (its weights, zero weights on s_o) instead of at random
     task2_actor_from_task1: bool = False
     # the obstacle critics see concat(s_c, s_o) (joint angles and velocities, ee pose and twist) instead of s_o
