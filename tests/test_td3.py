@@ -360,8 +360,8 @@ def test_imitation_pulls_the_actor_to_the_marked_actions_only(task1_run):
 def test_saturation_penalty_moves_only_saturated_outputs_toward_the_edge(task1_run):
     """td3.saturation_penalty: with a constant critic Q = 0.3 (zero final kernels: no critic gradient) and an actor
     whose pre-tanh output is its bias z (zero final kernel), J = 0.3 - lambda * mean(max(|z| - 2, 0)^2), worked by
-    hand, and one actor step moves the biases beyond |z| = 2 toward 0 and leaves the others; without the penalty it moves none
-    (a fresh state: Adam's moments at 0)."""
+    hand, and one actor step moves the biases beyond |z| = 2 toward 0 and leaves the others; without the penalty it
+    moves none (a fresh state: Adam's moments at 0)."""
     state = task1_run[0][0]
     z = np.array([5.0, -5.0, 3.0, 0.0, 1.0, -2.5], np.float32)
     capture = state.capture.replace(params=with_out_layer(state.capture.params, np.zeros((2, 16, 1)), [[0.3], [0.3]]))
