@@ -26,14 +26,15 @@ out=${OUT:-/tmp}
 case $part in
   curve) timeout "$limit" python -m benchmarks.env_throughput --batch 1024 8192 16384 32768 65536 --steps 5 \
            >"$out/curve.log" 2>&1 ;;
-  default) timeout "$limit" python train.py --out /tmp/default >"$out/default.log" 2>&1 ;;
+  default) timeout "$limit" python train.py --out /tmp/default --force >"$out/default.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
-            --train.updates-per-epoch 2560 --out /tmp/scaled >"$out/scaled.log" 2>&1 ;;
+            --train.updates-per-epoch 2560 --out /tmp/scaled --force >"$out/scaled.log" 2>&1 ;;
   stall) off="--td3.saturation-penalty 0"
          for v in "base $off" "warmup $off --train.warmup-epochs 6" "lr $off --td3.actor-lr 3e-4" "sat"; do
            set -- $v
            name=$1; shift
-           timeout "$limit" python train.py --train.seeds 8 --train.task2-episodes 256 "$@" --out "/tmp/stall_$name" \
+           timeout "$limit" python train.py --train.seeds 8 --train.task2-episodes 256 "$@" --force \
+             --out "/tmp/stall_$name" \
              >"$out/stall_$name.log" 2>&1 &
          done
          wait
