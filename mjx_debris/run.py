@@ -134,16 +134,44 @@ def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib
     return [p for p in made if p is not None]
 
 
+# Issue #7's bars for a solved task: success >= 90% and, in task 2, debris collisions <= 1%
+SOLVED_SUCCESS, SOLVED_COLLISIONS = 0.9, 0.01
+
+
+def _episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -> float | None:
+    """Episode-weighted `key` over the episodes that ended in `rows` (of one seed, or all); None where none did."""
+    if not rows:
+        return None
+    ended = np.array([h["episodes"] for h in rows], float)[:, seed]
+    rate = np.nan_to_num(np.array([h[key] for h in rows], float))[:, seed]
+    return float((rate * ended).sum() / ended.sum()) if ended.sum() > 0 else None
+
+
 def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float | None:
     """Episode-weighted `key` over the episodes that ended in the last `window` epochs of `task`, all seeds together
     (task 1's episodes all end in the same epoch, once every episode_steps / steps_per_epoch epochs)."""
-    rows = [h for h in history if h["task"] == task][-window:]
-    rows = [h for h in rows if sum(h["episodes"]) > 0]
-    if not rows:
-        return None  # no episode ended (summary.json: null)
-    ended = np.array([h["episodes"] for h in rows], float)
-    rate = np.nan_to_num(np.array([h[key] for h in rows], float))
-    return float((rate * ended).sum() / ended.sum())
+    return _episode_rate([h for h in history if h["task"] == task][-window:], key)
+
+
+def time_to_solve(history: list[dict], task: int, window: int = 10) -> dict:
+    """Per seed, the first epoch of `task` at which the episodes that ended in its last `window` epochs reached
+    SOLVED_SUCCESS (in task 2 also at most SOLVED_COLLISIONS): {"epoch", "episodes" (the seed's episodes of the task
+    up to then), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the last seed got there (None
+    unless all did). Training episodes, exploration noise on; the window is full from the task's epoch `window` on."""
+    rows = [h for h in history if h["task"] == task]
+    seeds = []
+    for seed in range(len(rows[0]["episodes"]) if rows else 0):
+        solved = None
+        for i in range(window - 1, len(rows)):
+            recent = rows[i + 1 - window:i + 1]
+            success, collisions = (_episode_rate(recent, k, seed) for k in ("success_rate", "collision_rate"))
+            if success is not None and success >= SOLVED_SUCCESS and (task == 1 or collisions <= SOLVED_COLLISIONS):
+                solved = {"epoch": rows[i]["epoch"], "episodes": int(sum(h["episodes"][seed] for h in rows[:i + 1])),
+                          "wall_seconds": rows[i]["wall_seconds"]}
+                break
+        seeds.append(solved)
+    every = bool(seeds) and all(seeds)
+    return {"seeds": seeds, "all_seeds_wall_seconds": max(s["wall_seconds"] for s in seeds) if every else None}
 
 
 def device_peak_gib() -> float | None:
@@ -311,6 +339,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
+               **{f"task{t}_solved": time_to_solve(history, t) for t in (1, 2)},
                "figures": [str(p) for p in made], "checkpoint": global_epoch}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
