@@ -1,5 +1,6 @@
 """The paper's figures from the metrics history: capture reward per episode for each seed with the mean in
-black (Figs. 4-5, one per task) and task-2 success percentage per E_p interval (Fig. 6)."""
+black (Figs. 4-5, one per task) and task-2 success percentage per E_p interval (Fig. 6); and, not in the paper,
+each seed's success rate against wall-clock time with the bars of a solved task."""
 
 from __future__ import annotations
 
@@ -69,6 +70,40 @@ def success_figure(history: list[dict], episodes_per_interval: int, path: pathli
     ax.text(0.01, 0.97, f"all seeds, all intervals: {100 * wins.sum() / max(done.sum(), 1):.1f}% of "
             f"{done.sum():.0f} episodes", transform=ax.transAxes, va="top")
     ax.set_title("Task 2 success percentage with PER")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def solved_figure(panels: list[dict], success_bar: float, collision_bar: float, path: pathlib.Path) -> pathlib.Path:
+    """One panel per task: each seed's success rate (solid) and, in task 2, debris-collision rate (dashed) over the
+    episodes of the last epochs, against wall-clock seconds since the start, the bars as grey lines and a dot where
+    a seed was solved. panels: {"task", "wall_seconds" (epochs,), "success", "collisions" (epochs, seeds) or None,
+    "solved" (`run.time_to_solve`'s dict), "window"}."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    for ax, panel in zip(axes[0], panels):
+        t = np.asarray(panel["wall_seconds"], float)
+        for s in range(panel["success"].shape[1]):
+            ok = np.isfinite(panel["success"][:, s])
+            line, = ax.plot(t[ok], panel["success"][ok, s], lw=1.2, marker=".", ms=3, label=f"seed {s}")
+            if panel["collisions"] is not None:
+                ok = np.isfinite(panel["collisions"][:, s])
+                ax.plot(t[ok], panel["collisions"][ok, s], lw=1, ls="--", marker=".", ms=3, color=line.get_color())
+            solved = panel["solved"]["seeds"][s]
+            if solved is not None:
+                ax.plot([solved["wall_seconds"]], [success_bar], "o", color=line.get_color())
+        ax.axhline(success_bar, color="grey", lw=0.8)
+        if panel["collisions"] is not None:
+            ax.axhline(collision_bar, color="grey", lw=0.8, ls="--")
+        every = panel["solved"]["all_seeds_wall_seconds"]
+        ax.set_title(f"Task {panel['task']}" + (" (dashed: debris collisions)" if panel["collisions"] is not None
+                                                 else "") + ": " + (f"every seed solved at {every:.0f} s"
+                                                                    if every is not None else "not every seed solved"))
+        ax.set_xlabel("wall-clock seconds since the start")
+        ax.set_ylabel(f"success rate, last {panel['window']} epochs' episodes")
+        ax.set_ylim(-0.02, 1.02)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -127,15 +127,25 @@ class Interrupt:
             signal.signal(s, h)
 
 
+# Issue #7's bars for a solved task: success >= 90% and, in task 2, debris collisions <= 1%, over the episodes that
+# ended in the last SOLVED_WINDOW epochs
+SOLVED_SUCCESS, SOLVED_COLLISIONS, SOLVED_WINDOW = 0.9, 0.01, 10
+
+
 def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib.Path]:
     made = [plots.reward_figure(history, 1, out / "task1_capture_reward.png"),
             plots.reward_figure(history, 2, out / "task2_capture_reward.png"),
             plots.success_figure(history, cfg.replay.episodes_per_interval, out / "task2_success.png")]
+    panels = []
+    for task in (1, 2):
+        rows, success = window_rates(history, task, "success_rate", SOLVED_WINDOW)
+        if rows:
+            collisions = window_rates(history, task, "collision_rate", SOLVED_WINDOW)[1] if task == 2 else None
+            panels.append({"task": task, "wall_seconds": [h["wall_seconds"] for h in rows], "success": success,
+                           "collisions": collisions, "solved": time_to_solve(history, task), "window": SOLVED_WINDOW})
+    if panels:
+        made.append(plots.solved_figure(panels, SOLVED_SUCCESS, SOLVED_COLLISIONS, out / "time_to_solve.png"))
     return [p for p in made if p is not None]
-
-
-# Issue #7's bars for a solved task: success >= 90% and, in task 2, debris collisions <= 1%
-SOLVED_SUCCESS, SOLVED_COLLISIONS = 0.9, 0.01
 
 
 def _episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -> float | None:
@@ -153,23 +163,36 @@ def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> fl
     return _episode_rate([h for h in history if h["task"] == task][-window:], key)
 
 
-def time_to_solve(history: list[dict], task: int, window: int = 10) -> dict:
+def window_rates(history: list[dict], task: int, key: str,
+                 window: int = SOLVED_WINDOW) -> tuple[list[dict], np.ndarray]:
+    """The epochs of `task` from its epoch `window` on, and per seed the episode-weighted `key` over the episodes
+    that ended in the `window` epochs up to each: (epochs, seeds), NaN where none ended."""
+    rows = [h for h in history if h["task"] == task]
+    seeds = len(rows[0]["episodes"]) if rows else 0
+    rates = np.full((max(len(rows) - window + 1, 0), seeds), np.nan)
+    for i in range(window - 1, len(rows)):
+        for seed in range(seeds):
+            rate = _episode_rate(rows[i + 1 - window:i + 1], key, seed)
+            rates[i + 1 - window, seed] = np.nan if rate is None else rate
+    return rows[window - 1:], rates
+
+
+def time_to_solve(history: list[dict], task: int, window: int = SOLVED_WINDOW) -> dict:
     """Per seed, the first epoch of `task` at which the episodes that ended in its last `window` epochs reached
     SOLVED_SUCCESS (in task 2 also at most SOLVED_COLLISIONS): {"epoch", "episodes" (the seed's episodes of the task
     up to then), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the last seed got there (None
     unless all did). Training episodes, exploration noise on; the window is full from the task's epoch `window` on."""
-    rows = [h for h in history if h["task"] == task]
+    rows, success = window_rates(history, task, "success_rate", window)
+    solved = success >= SOLVED_SUCCESS
+    if task == 2:
+        solved &= window_rates(history, task, "collision_rate", window)[1] <= SOLVED_COLLISIONS
+    ended = np.cumsum([h["episodes"] for h in history if h["task"] == task], axis=0)[window - 1:] if rows else None
     seeds = []
-    for seed in range(len(rows[0]["episodes"]) if rows else 0):
-        solved = None
-        for i in range(window - 1, len(rows)):
-            recent = rows[i + 1 - window:i + 1]
-            success, collisions = (_episode_rate(recent, k, seed) for k in ("success_rate", "collision_rate"))
-            if success is not None and success >= SOLVED_SUCCESS and (task == 1 or collisions <= SOLVED_COLLISIONS):
-                solved = {"epoch": rows[i]["epoch"], "episodes": int(sum(h["episodes"][seed] for h in rows[:i + 1])),
-                          "wall_seconds": rows[i]["wall_seconds"]}
-                break
-        seeds.append(solved)
+    for seed in range(solved.shape[1]):
+        first = np.flatnonzero(solved[:, seed])
+        seeds.append(None if not first.size else {"epoch": rows[first[0]]["epoch"],
+                                                  "episodes": int(ended[first[0], seed]),
+                                                  "wall_seconds": rows[first[0]]["wall_seconds"]})
     every = bool(seeds) and all(seeds)
     return {"seeds": seeds, "all_seeds_wall_seconds": max(s["wall_seconds"] for s in seeds) if every else None}
 

@@ -93,24 +93,28 @@ def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
     assert final_rate(history[:9], 1, "success_rate") is None  # no episode ended yet
 
 
-def test_time_to_solve_is_the_first_full_window_past_the_bars():
-    from mjx_debris.run import time_to_solve
+def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
+    from mjx_debris import config
+    from mjx_debris.run import figures, time_to_solve
     nan = float("nan")
     # Task 1, 2 seeds, episodes ending every 10th epoch: seed 0 passes 0.9 at epoch 20, seed 1 at epoch 30.
     rates = {10: [0.5, 0.2], 20: [0.95, 0.6], 30: [1.0, 0.92]}
     history = [{"task": 1, "epoch": e, "wall_seconds": 2.0 * e, "episodes": [256, 256] if e in rates else [0, 0],
-                "success_rate": rates.get(e, [nan, nan]), "collision_rate": [0.0, 0.0] if e in rates else [nan, nan]}
-               for e in range(1, 31)]
+                "success_rate": rates.get(e, [nan, nan]), "collision_rate": [0.0, 0.0] if e in rates else [nan, nan],
+                "return_c": [-10.0, -20.0] if e in rates else [nan, nan]} for e in range(1, 31)]
     assert time_to_solve(history, 1) == {"seeds": [{"epoch": 20, "episodes": 512, "wall_seconds": 40.0},
                                                    {"epoch": 30, "episodes": 768, "wall_seconds": 60.0}],
                                          "all_seeds_wall_seconds": 60.0}
     # Task 2: seed 0 captures every episode from epoch 1 but counts only once 10 epochs are in the window; seed 1
     # succeeds as often with 2% debris collisions, above the 1% bar: not solved, so not all seeds are.
     history += [{"task": 2, "epoch": e, "wall_seconds": 60.0 + e, "episodes": [4, 4], "success_rate": [1.0, 0.95],
-                 "collision_rate": [0.0, 0.02]} for e in range(1, 13)]
+                 "collision_rate": [0.0, 0.02], "return_c": [5.0, 4.0]} for e in range(1, 13)]
     assert time_to_solve(history, 2) == {"seeds": [{"epoch": 10, "episodes": 40, "wall_seconds": 70.0}, None],
                                          "all_seeds_wall_seconds": None}
     assert time_to_solve(history[:5], 1) == {"seeds": [None, None], "all_seeds_wall_seconds": None}  # < 10 epochs
+    made = figures(tmp_path, config.Config(), history)
+    assert tmp_path / "time_to_solve.png" in made
+    assert (tmp_path / "time_to_solve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
