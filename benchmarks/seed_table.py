@@ -1,0 +1,62 @@
+"""Per-seed tables of a run's metrics.csv: the learning numbers of benchmarks/RESULTS.md's end-to-end runs.
+
+Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
+
+Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
+synchronous episodes do), one table per key with a column per seed, then `run.time_to_solve` of the task as JSON
+(the first epoch whose last 10 epochs' episodes reached the bars, per seed). Reads metrics.csv (one row per epoch and
+seed, written by train.py); nothing is run, so no ceiling applies.
+"""
+
+import argparse
+import csv
+import json
+
+import numpy as np
+
+from mjx_debris import run
+
+PER_SEED = ("episodes", "success_rate", "collision_rate", "return_c", "action_at_bound", "distance", "capture_q")
+
+
+def history_from_csv(path: str) -> list[dict]:
+    """metrics.csv back into train.py's history: one dict per epoch, per-seed lists for the PER_SEED fields."""
+    epochs: dict[tuple[int, int], dict] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            key = (int(row["task"]), int(row["epoch"]))
+            h = epochs.setdefault(key, {"task": key[0], "epoch": key[1], "wall_seconds": float(row["wall_seconds"]),
+                                        **{k: [] for k in PER_SEED if k in row}})
+            for k in PER_SEED:
+                if k in row:
+                    h[k].append(float(row[k]) if row[k] not in ("", "nan") else float("nan"))
+    return list(epochs.values())
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("metrics_csv")
+    p.add_argument("--task", type=int, default=1, choices=(1, 2))
+    p.add_argument("--epochs", type=int, nargs="+")
+    p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
+    a = p.parse_args()
+    history = history_from_csv(a.metrics_csv)
+    rows = {h["epoch"]: h for h in history if h["task"] == a.task}
+    if not rows:
+        raise SystemExit(f"seed_table: {a.metrics_csv} holds no task-{a.task} epoch")
+    chosen = a.epochs or [e for e, h in rows.items() if all(n > 0 for n in h["episodes"])]
+    missing = [e for e in chosen if e not in rows]
+    if missing:
+        raise SystemExit(f"seed_table: task {a.task} has no epoch {missing[0]} (it has 1-{max(rows)})")
+    seeds = len(next(iter(rows.values()))["episodes"])
+    for key in a.keys:
+        print(f"\n{key}, task {a.task}\n| epoch | wall s | " + " | ".join(f"seed {s}" for s in range(seeds)) + " |")
+        print("|---|---|" + "---|" * seeds)
+        for e in chosen:
+            values = np.asarray(rows[e][key], float)
+            print(f"| {e} | {rows[e]['wall_seconds']:.1f} | " + " | ".join(f"{v:.2f}" for v in values) + " |")
+    print(json.dumps({"task": a.task, **run.time_to_solve(history, a.task)}))
+
+
+if __name__ == "__main__":
+    main()
