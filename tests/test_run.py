@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -79,6 +80,22 @@ def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
     written = (tmp_path / "metrics.csv").read_text()
     run_lib.Logger(tmp_path, history)
     assert (tmp_path / "metrics.csv").read_text() == written
+
+
+def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
+    """benchmarks/seed_table.py rebuilds train.py's history from metrics.csv (per-seed lists, task and epoch)."""
+    from benchmarks.seed_table import history_from_csv
+    from mjx_debris import run as run_lib
+
+    history = [{"task": t, "epoch": e, "env_steps": 10 * e, "wall_seconds": 1.5 * e, "episodes": [4, 0],
+                "success_rate": [0.75, float("nan")], "return_c": [-1.0, -2.0]} for t, e in ((1, 1), (1, 2), (2, 1))]
+    logger = run_lib.Logger(tmp_path, [])
+    for h in history:
+        logger.log(h)
+    back = history_from_csv(str(tmp_path / "metrics.csv"))
+    assert [(h["task"], h["epoch"], h["wall_seconds"], h["episodes"], h["return_c"]) for h in back] == [
+        (h["task"], h["epoch"], h["wall_seconds"], h["episodes"], h["return_c"]) for h in history]
+    assert all(h["success_rate"][0] == 0.75 and np.isnan(h["success_rate"][1]) for h in back)
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
