@@ -29,16 +29,17 @@ case $part in
   default) timeout "$limit" python train.py --out /tmp/default --force >"$out/default.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled --force >"$out/scaled.log" 2>&1 ;;
-  stall) off="--td3.saturation-penalty 0"
+  stall) off="--td3.saturation-penalty 0" names=""
          for v in "base $off" "warmup $off --train.warmup-epochs 6" "lr $off --td3.actor-lr 3e-4" "sat"; do
            set -- $v
            name=$1; shift
+           names="$names $name"
            timeout "$limit" python train.py --train.seeds 8 --train.task2-episodes 256 "$@" --force \
              --out "/tmp/stall_$name" \
              >"$out/stall_$name.log" 2>&1 &
          done
          wait
-         for v in base warmup lr sat; do cp "/tmp/stall_$v/metrics.csv" "$out/stall_$v.csv"; done
+         for name in $names; do cp "/tmp/stall_$name/metrics.csv" "$out/stall_$name.csv"; done
          cat "$out"/stall_*.log >"$out/stall.log" ;;
 esac
 echo "exit $? at $(date +%T)"

@@ -29,7 +29,7 @@ def history_from_csv(path: str) -> list[dict]:
                                         **{k: [] for k in PER_SEED if k in row}})
             for k in PER_SEED:
                 if k in row:
-                    h[k].append(float(row[k]) if row[k] not in ("", "nan") else float("nan"))
+                    h[k].append(float(row[k] or "nan"))  # empty where an epoch ended no episode
     return list(epochs.values())
 
 

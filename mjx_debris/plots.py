@@ -97,9 +97,9 @@ def solved_figure(panels: list[dict], success_bar: float, collision_bar: float, 
         if panel["collisions"] is not None:
             ax.axhline(collision_bar, color="grey", lw=0.8, ls="--")
         every = panel["solved"]["all_seeds_wall_seconds"]
-        ax.set_title(f"Task {panel['task']}" + (" (dashed: debris collisions)" if panel["collisions"] is not None
-                                                 else "") + ": " + (f"every seed solved at {every:.0f} s"
-                                                                    if every is not None else "not every seed solved"))
+        dashed = " (dashed: debris collisions)" if panel["collisions"] is not None else ""
+        status = "not every seed solved" if every is None else f"every seed solved at {every:.0f} s"
+        ax.set_title(f"Task {panel['task']}{dashed}: {status}")
         ax.set_xlabel("wall-clock seconds since the start")
         ax.set_ylabel(f"success rate, last {panel['window']} epochs' episodes")
         ax.set_ylim(-0.02, 1.02)

@@ -127,22 +127,23 @@ class Interrupt:
             signal.signal(s, h)
 
 
-# Issue #7's bars for a solved task: success >= 90% and, in task 2, debris collisions <= 1%, over the episodes that
-# ended in the last SOLVED_WINDOW epochs
-SOLVED_SUCCESS, SOLVED_COLLISIONS, SOLVED_WINDOW = 0.9, 0.01, 10
+RATE_WINDOW = 10  # epochs whose ended episodes make a rate: summary.json's rates and the windows of a solved task
+# Issue #7's bars for a solved task: success >= 90% and, in task 2, debris collisions <= 1%
+SOLVED_SUCCESS, SOLVED_COLLISIONS = 0.9, 0.01
 
 
-def figures(out: pathlib.Path, cfg: Config, history: list[dict]) -> list[pathlib.Path]:
+def figures(out: pathlib.Path, cfg: Config, history: list[dict], solved: dict[int, dict]) -> list[pathlib.Path]:
+    """The PNGs of a run; solved: `time_to_solve` of each task, as summary.json holds it."""
     made = [plots.reward_figure(history, 1, out / "task1_capture_reward.png"),
             plots.reward_figure(history, 2, out / "task2_capture_reward.png"),
             plots.success_figure(history, cfg.replay.episodes_per_interval, out / "task2_success.png")]
     panels = []
     for task in (1, 2):
-        rows, success = window_rates(history, task, "success_rate", SOLVED_WINDOW)
+        rows, success = window_rates(history, task, "success_rate")
         if rows:
-            collisions = window_rates(history, task, "collision_rate", SOLVED_WINDOW)[1] if task == 2 else None
+            collisions = window_rates(history, task, "collision_rate")[1] if task == 2 else None
             panels.append({"task": task, "wall_seconds": [h["wall_seconds"] for h in rows], "success": success,
-                           "collisions": collisions, "solved": time_to_solve(history, task), "window": SOLVED_WINDOW})
+                           "collisions": collisions, "solved": solved[task], "window": RATE_WINDOW})
     if panels:
         made.append(plots.solved_figure(panels, SOLVED_SUCCESS, SOLVED_COLLISIONS, out / "time_to_solve.png"))
     return [p for p in made if p is not None]
@@ -157,14 +158,14 @@ def _episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -
     return float((rate * ended).sum() / ended.sum()) if ended.sum() > 0 else None
 
 
-def final_rate(history: list[dict], task: int, key: str, window: int = 10) -> float | None:
+def final_rate(history: list[dict], task: int, key: str, window: int = RATE_WINDOW) -> float | None:
     """Episode-weighted `key` over the episodes that ended in the last `window` epochs of `task`, all seeds together
     (task 1's episodes all end in the same epoch, once every episode_steps / steps_per_epoch epochs)."""
     return _episode_rate([h for h in history if h["task"] == task][-window:], key)
 
 
 def window_rates(history: list[dict], task: int, key: str,
-                 window: int = SOLVED_WINDOW) -> tuple[list[dict], np.ndarray]:
+                 window: int = RATE_WINDOW) -> tuple[list[dict], np.ndarray]:
     """The epochs of `task` from its epoch `window` on, and per seed the episode-weighted `key` over the episodes
     that ended in the `window` epochs up to each: (epochs, seeds), NaN where none ended."""
     rows = [h for h in history if h["task"] == task]
@@ -177,7 +178,7 @@ def window_rates(history: list[dict], task: int, key: str,
     return rows[window - 1:], rates
 
 
-def time_to_solve(history: list[dict], task: int, window: int = SOLVED_WINDOW) -> dict:
+def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW) -> dict:
     """Per seed, the first epoch of `task` at which the episodes that ended in its last `window` epochs reached
     SOLVED_SUCCESS (in task 2 also at most SOLVED_COLLISIONS): {"epoch", "episodes" (the seed's episodes of the task
     up to then), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the last seed got there (None
@@ -358,11 +359,12 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     finally:
         interrupt.restore()
         mngr.close()
-    made = figures(out, cfg, history)
+    solved = {t: time_to_solve(history, t) for t in (1, 2)}
+    made = figures(out, cfg, history, solved)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
-               **{f"task{t}_solved": time_to_solve(history, t) for t in (1, 2)},
+               **{f"task{t}_solved": solved[t] for t in (1, 2)},
                "figures": [str(p) for p in made], "checkpoint": global_epoch}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

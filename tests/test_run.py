@@ -129,7 +129,7 @@ def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
     assert time_to_solve(history, 2) == {"seeds": [{"epoch": 10, "episodes": 40, "wall_seconds": 70.0}, None],
                                          "all_seeds_wall_seconds": None}
     assert time_to_solve(history[:5], 1) == {"seeds": [None, None], "all_seeds_wall_seconds": None}  # < 10 epochs
-    made = figures(tmp_path, config.Config(), history)
+    made = figures(tmp_path, config.Config(), history, {t: time_to_solve(history, t) for t in (1, 2)})
     assert tmp_path / "time_to_solve.png" in made
     assert (tmp_path / "time_to_solve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
