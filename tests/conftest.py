@@ -45,8 +45,10 @@ def committed(tree):
 
 
 def jit_committed(fn, **jit_options):
-    """jax.jit(fn), its inputs committed first: one program whatever made them; .compiles() counts the programs."""
+    """jax.jit(fn), its inputs committed first: one program whatever made them; .compiles() counts the programs,
+    .lower(*args) lowers the program a call made, from its cached trace."""
     compiled = jax.jit(fn, **jit_options)
     call = lambda *args: compiled(*committed(args))  # noqa: E731
     call.compiles = compiled._cache_size
+    call.lower = lambda *args: compiled.lower(*committed(args))
     return call

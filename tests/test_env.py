@@ -465,8 +465,8 @@ def test_hidden_capture_orientation_shows_the_identity_frame(robot, env1, starte
 def test_physics_precision_reaches_every_matmul(env1, started):
     """EnvConfig.physics_precision ('highest' by default) is on every dot of the lowered step, so a GPU's TF32
     default cannot reach the physics and controller algebra (on CPU it changes nothing)."""
-    env, _, _ = env1
-    text = jax.jit(jax.vmap(env.step)).lower(started, jnp.zeros((BATCH, 6))).as_text()
+    _, _, step = env1
+    text = step.lower(started, jnp.zeros((BATCH, 6))).as_text()
     dots = [line for line in text.splitlines() if "dot_general" in line]
     assert dots and all("HIGHEST" in line for line in dots), [d for d in dots if "HIGHEST" not in d][:3]
 
