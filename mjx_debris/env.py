@@ -137,6 +137,13 @@ def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
     return pts.reshape(-1, 3)
 
 
+def box_clearances(cfg: EnvConfig, debris_pos: jnp.ndarray, debris_quat: jnp.ndarray):
+    """clearances(frames): the box clearances (7 n_L,) of the eq. (33) link points of the (8, 4, 4) joint frames, the
+    input of the controller's obstacle term (`controller.obstacle_gradient`) in task 2."""
+    return lambda frames: tasks.box_distance(link_points(frames[:, :3, 3], cfg.n_l), debris_pos, debris_quat,
+                                             cfg.task.box_half_size)
+
+
 def self_collision_mask(n_l: int) -> np.ndarray:
     """Pairs of the eq. (33) link points on non-adjacent links (|i - k| >= 2), (7 n_L, 7 n_L) bool: the
     self-collision check named in the paper's abstract (it has no equation)."""
@@ -306,13 +313,9 @@ class Env:
         g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
         g_target = C.target_pose(g_ee, twist, cfg.control_period)
         t = state.task
-
-        def box_clearances(frames):  # of the link points, for the controller's obstacle term
-            return tasks.box_distance(link_points(frames[:, :3, 3], cfg.n_l), t.debris_pos, t.debris_quat,
-                                      cfg.task.box_half_size)
-
+        clearances = box_clearances(cfg, t.debris_pos, t.debris_quat) if self.task == 2 else None
         d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
-                                         self.substeps, box_clearances if self.task == 2 else None, internal_rate)
+                                         self.substeps, clearances, internal_rate)
         if self.task == 1:
             t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.shoulder, cfg.control_period)
         d = self._write_mocap(d, t)

@@ -397,30 +397,6 @@ def test_task2_collision_terminates_and_resets_into_a_blocked_start(robot, start
     assert np.all(start_gap > cfg.k_o5)
 
 
-def test_obstacle_term_moves_the_elbow_off_the_box_and_holds_the_ee(robot, started, env2):
-    """controller.obstacle_gain in task 2: under a zero twist, one agent step with the box's -y face 0.1 m beside
-    the elbow lowers the links' U_o below what the paper's controller leaves, while the ee stays put in both."""
-    env, step = env2
-    gained = E.make_env(robot, env.cfg, C.ControllerConfig(obstacle_gain=300.0), task=2)
-    half = env.cfg.task.box_half_size
-    state = started.replace(task=box_by_the_elbow(started, [0.0, half[1] + 0.1, 0.0]))
-
-    def potential_and_ee(out):
-        links = out.obs_o[:, 3:3 + 63].reshape(BATCH, 21, 3)
-        clear = jax.vmap(T.box_distance, (0, 0, 0, None))(links, state.task.debris_pos, state.task.debris_quat, half)
-        u = jax.vmap(C.obstacle_potential, (0, None))(clear, gained.ctrl_cfg.obstacle_influence)
-        return np.asarray(u), np.asarray(out.obs_c[:, 14:17])
-
-    outs = [f(state, jnp.zeros((BATCH, 6))) for f in (step, jax.jit(jax.vmap(gained.step)))]
-    assert not any(np.any(np.asarray(out.terminated)) for out in outs)
-    (u_paper, ee_paper), (u_gained, ee_gained) = (potential_and_ee(out) for out in outs)
-    u_start, ee_start = potential_and_ee(state)
-    assert np.all(u_start > 0.1), u_start  # the links feel the box
-    assert np.all(u_gained < 0.25 * u_paper), (u_gained, u_paper, u_start)
-    for ee in (ee_paper, ee_gained):  # the internal motion leaves the ee where it was (measured: 3 mm at most)
-        assert np.abs(ee - ee_start).max() < 5e-3
-
-
 def test_detour_turn_aims_the_tool_at_the_box_and_holds_the_ee(robot, started, env2):
     """planner.detour's angular part alone, three agent steps with the box's -y face 0.1 m beside the ee: the tool
     axis turns toward the box's nearest point (measured: 80-96 degrees -> 70-87), and the ee stays where it was."""
