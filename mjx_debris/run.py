@@ -287,12 +287,16 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     global_epoch, agents, saved = 0, None, mngr.latest_step()
     started = time.perf_counter()
     tasks = {t: training.Task(cfg, robot, t) for t in (1, 2)}
-    print("compiling the epoch functions of both tasks (minutes; task 2 compiles while task 1 trains)...",
-          flush=True)
+    ends = {1: tasks[1].epochs, 2: tasks[1].epochs + tasks[2].epochs}  # the global epoch at each task's end
     compiled = {}
-    for t in (1, 2):
-        if start is None or start[0] <= t:
+    for t in (1, 2):  # the tasks with epochs left (a resume of a finished run compiles nothing)
+        if start is None or start[0] < t or (start[0] == t and start[1] < ends[t]):
             compiled[t] = CompileAhead(tasks[t], after=compiled.get(t - 1))
+    if len(compiled) == 2:
+        print("compiling the epoch functions of both tasks (minutes; task 2 compiles while task 1 trains)...",
+              flush=True)
+    elif compiled:
+        print(f"compiling the epoch function of task {min(compiled)} (minutes)...", flush=True)
     try:
         for task_id in (1, 2):
             task = tasks[task_id]
@@ -315,9 +319,9 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             env_steps = sum(h["env_steps_delta"] for h in history)
             updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
             skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
-            if task_id != min(compiled) and not compiled[task_id].ready():
+            if task_id in compiled and task_id != min(compiled) and not compiled[task_id].ready():
                 print(f"task {task_id}: waiting for its epoch function to finish compiling...", flush=True)
-            epoch_fn = compiled[task_id].get()
+            epoch_fn = compiled[task_id].get() if task_id in compiled else None
             for epoch in range(done_epochs, task.epochs):
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)

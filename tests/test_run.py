@@ -1,5 +1,6 @@
 """train.py and eval.py end to end on a tiny run: outputs, checkpoints, SIGKILL + --resume reproducing an
-uninterrupted run step for step, Ctrl-C, and eval.py's report and errors. Runs share JAX's compilation cache."""
+uninterrupted run step for step, --resume of a finished run, Ctrl-C, and eval.py's report and errors. Runs share JAX's
+compilation cache."""
 
 import csv
 import json
@@ -152,6 +153,21 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_
     r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "resumed task 2 at epoch" in r.stdout
+    assert metric_lines(out) == metric_lines(reference)
+
+
+def test_resume_of_a_finished_run_traces_no_epoch(finished_run, tmp_path, cache_env):
+    """--resume on a run that ended restores its last checkpoint and writes the same summary without tracing an
+    epoch function (JAX_LOG_COMPILES names each function it traces; the epoch's is `sharded`)."""
+    reference, first = finished_run
+    out = tmp_path / "done"
+    shutil.copytree(reference, out)
+    r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env | {"JAX_LOG_COMPILES": "1"})
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "compiling" not in r.stdout and "sharded" not in r.stderr, r.stdout[-2000:]
+    before, after = ({k: v for k, v in json.loads(x.stdout.strip().splitlines()[-1]).items()
+                      if k not in ("out", "wall_seconds", "figures")} for x in (first, r))
+    assert after == before
     assert metric_lines(out) == metric_lines(reference)
 
 
