@@ -287,10 +287,11 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     global_epoch, agents, saved = 0, None, mngr.latest_step()
     started = time.perf_counter()
     tasks = {t: training.Task(cfg, robot, t) for t in (1, 2)}
-    ends = {1: tasks[1].epochs, 2: tasks[1].epochs + tasks[2].epochs}  # the global epoch at each task's end
     compiled = {}
     for t in (1, 2):  # the tasks with epochs left (a resume of a finished run compiles nothing)
-        if start is None or start[0] < t or (start[0] == t and start[1] < ends[t]):
+        epochs_left = start is None or start[0] < t or (  # the checkpoint's global epoch against task t's last
+            start[0] == t and start[1] < sum(tasks[u].epochs for u in range(1, t + 1)))
+        if epochs_left:
             compiled[t] = CompileAhead(tasks[t], after=compiled.get(t - 1))
     if len(compiled) == 2:
         print("compiling the epoch functions of both tasks (minutes; task 2 compiles while task 1 trains)...",
