@@ -160,11 +160,12 @@ def test_commanded_internal_rate_moves_the_joints_and_holds_the_ee(robot, setup)
 
 def test_obstacle_term_moves_the_links_off_a_box(robot, setup):
     """controller.obstacle_gain (not in the paper; env.step hands it the debris box in task 2): a fixed target, the
-    box's -y face 0.1 m beside the elbow P_4 (link point L_41). After the 4 s the links' U_o toward that box is below a quarter of
-    what the same rollout leaves with the box far away (the paper's controller); the ee holds within 5 mm over the
-    first control period (an agent step) in both, and over all 4 s under the paper's controller. Measured: U_o 0.19-1.04
-    at the start, 0.14-1.12 after 4 s without the term and 0 with it; the largest ee error 4.2 mm in the first period
-    with the term, then up to 54 mm in periods 3-8 as the arm swings off the box (7 mm at 4 s), 1.5e-6 m without."""
+    box's -y face 0.1 m beside the elbow P_4 (link point L_41). After the 4 s the links' U_o toward that box is below
+    a quarter of what the same rollout leaves with the box far away (the paper's controller); the ee holds within
+    5 mm over the first control period (an agent step) in both, and over all 4 s under the paper's controller.
+    Measured: U_o 0.19-1.04 at the start, 0.14-1.12 after 4 s without the term and 0 with it; the largest ee error
+    4.2 mm in the first period with the term, then up to 54 mm in periods 3-8 as the arm swings off the box (7 mm at
+    4 s), 1.5e-6 m without."""
     start, rollout = setup
     rng = np.random.default_rng(5)
     d, state, g0, _ = start(jnp.asarray(HOME + rng.uniform(-0.3, 0.3, (BATCH, 7)), jnp.float32))
