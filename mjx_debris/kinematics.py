@@ -1,8 +1,8 @@
 """Kinematics of the free-floating manipulator (paper Section II.A), jit- and vmap-able.
 
 Twists are ordered [v; w] (linear first) throughout, as in the paper and in jaxlie.
-Functions that take `d` expect its position stage to be current (mjx.fwd_position or mjx.forward run
-on d.qpos); `jacobian_at` computes that stage itself.
+Functions that take `d` expect its position stage to be current (mjx.fwd_position, mjx.forward or
+`position_stage` run on d.qpos); those that take `qpos` compute what they need from it.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import jaxlie
+import numpy as np
 from mujoco import mjx
 
 from mjx_debris.model import Robot
@@ -83,12 +84,6 @@ def position_stage(robot: Robot, d: mjx.Data) -> mjx.Data:
     return mjx.crb(robot.mjx, d)
 
 
-def jacobian_at(robot: Robot, d: mjx.Data, phi: jnp.ndarray) -> jnp.ndarray:
-    """J_ee (6, n) with the arm at angles `phi` and the rest of d.qpos unchanged."""
-    d = d.replace(qpos=d.qpos.at[robot.idx.arm_qpos].set(phi))
-    return generalized_jacobian(robot, position_stage(robot, d))
-
-
 def manipulability_of(j_ee: jnp.ndarray) -> jnp.ndarray:
     """Eq. (12): lambda = sqrt(det(J_ee J_ee^T))."""
     return jnp.sqrt(jnp.maximum(jnp.linalg.det(j_ee @ j_ee.T), 0.0))
@@ -99,11 +94,55 @@ def manipulability(robot: Robot, d: mjx.Data) -> jnp.ndarray:
     return manipulability_of(generalized_jacobian(robot, d))
 
 
-def manipulability_and_gradient(robot: Robot, d: mjx.Data) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Eqs. (12)-(14): lambda and its gradient w.r.t. the arm joints phi (n,), by reverse-mode AD.
+def point_jacobian(p: jnp.ndarray, base: jaxlie.SE3, axes: jnp.ndarray, anchors: jnp.ndarray,
+                   moved: jnp.ndarray) -> jnp.ndarray:
+    """[J_v; J_w] (6, 6 + n) of a point p (in I) fixed to a body that the joints with `moved` (n,) = 1 carry, per
+    generalized velocity in MuJoCo's order: base linear velocity in I, base angular velocity in the base frame,
+    phidot. `axes` and `anchors` (n, 3) are the joints' axes and positions in I."""
+    r0 = base.rotation().as_matrix()
+    arm_v = jnp.cross(axes, p - anchors) * moved[:, None]
+    j_v = jnp.concatenate([jnp.eye(3), -jnp.cross(p - base.translation(), r0.T).T, arm_v.T], axis=1)
+    j_w = jnp.concatenate([jnp.zeros((3, 3)), r0, (axes * moved[:, None]).T], axis=1)
+    return jnp.concatenate([j_v, j_w])
+
+
+def zero_momentum_jacobian(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
+    """Eqs. (3)-(7) from qpos alone: J_ee (6, n) at zero momentum, M_b and M_bm summed over the base and links
+    from the frames of eqs. (1)-(2) and the bodies' masses and inertias.
+
+    The same J_ee as generalized_jacobian, in a few hundred operations: cheap to differentiate, where MuJoCo's
+    position stage (kinematics, com_pos, crb, jac) traced under reverse-mode AD to some 16,000 equations.
+    model.load checks what this relies on: only the base and the links carry mass, each joint sits at its link's
+    origin.
+    """
+    m, idx, n = robot.mjx, robot.idx, robot.n_arm
+    bodies = np.array((idx.base_body,) + idx.link_bodies)
+    frames = forward_kinematics(robot, qpos)
+    base = base_pose(robot, qpos)
+    rot = jnp.concatenate([base.rotation().as_matrix()[None], frames[:n, :3, :3]])  # (n + 1, 3, 3) body frames
+    origin = jnp.concatenate([base.translation()[None], frames[:n, :3, 3]])
+    axes = jnp.einsum("jab,jb->ja", rot[1:], m.jnt_axis[robot.mj.body_jntadr[bodies[1:]]])
+    com = origin + jnp.einsum("kab,kb->ka", rot, m.body_ipos[bodies])
+    principal = rot @ jax.vmap(lambda q: jaxlie.SO3(q).as_matrix())(m.body_iquat[bodies])
+    inertia = jnp.einsum("kab,kb,kcb->kac", principal, m.body_inertia[bodies], principal)  # about the com, in I
+    moved = (jnp.arange(n)[None, :] < jnp.arange(n + 1)[:, None]).astype(qpos.dtype)  # body k moves with joints < k
+    jac = jax.vmap(point_jacobian, (0, None, None, None, 0))(com, base, axes, origin[1:], moved)  # (n + 1, 6, 6 + n)
+    j_v, j_w = jac[:, :3], jac[:, 3:]
+    mass = (jnp.einsum("k,kai,kaj->ij", m.body_mass[bodies], j_v, j_v)
+            + jnp.einsum("kai,kab,kbj->ij", j_w, inertia, j_w)
+            + jnp.diag(jnp.concatenate([m.dof_armature[idx.base_qvel], m.dof_armature[idx.arm_qvel]])))
+    j_site = point_jacobian(frames[-1, :3, 3], base, axes, origin[1:], jnp.ones(n, qpos.dtype))
+    return j_site[:, 6:] - j_site[:, :6] @ jnp.linalg.solve(mass[:6, :6], mass[:6, 6:])
+
+
+def manipulability_and_gradient(robot: Robot, qpos: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Eqs. (12)-(14): lambda and its gradient w.r.t. the arm joints phi (n,), by reverse-mode AD of
+    zero_momentum_jacobian.
 
     lambda does not depend on the base pose (rotating both rows of J_ee by R leaves det(J J^T) unchanged),
     so the gradient w.r.t. phi is the whole story.
     """
-    phi = d.qpos[robot.idx.arm_qpos]
-    return jax.value_and_grad(lambda p: manipulability_of(jacobian_at(robot, d, p)))(phi)
+    def of_phi(phi):
+        return manipulability_of(zero_momentum_jacobian(robot, qpos.at[robot.idx.arm_qpos].set(phi)))
+
+    return jax.value_and_grad(of_phi)(qpos[robot.idx.arm_qpos])

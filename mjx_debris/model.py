@@ -167,6 +167,25 @@ def _indices(m: mujoco.MjModel) -> Indices:
     )
 
 
+def _check_tree(m: mujoco.MjModel, idx: Indices) -> None:
+    """What the kinematics of eqs. (1)-(7) assume of the floating tree: the base's free joint and the seven arm
+    hinges are its only degrees of freedom, each hinge sits at its link's origin, only the base and the links
+    carry mass."""
+    if m.nv != 6 + len(ARM_JOINTS):
+        raise ModelError(f"MJCF has {m.nv} degrees of freedom: the base's free joint and joint1..joint7 (13) must be "
+                         "the only ones")
+    for joint in ARM_JOINTS:
+        j = m.joint(joint)
+        if np.any(j.pos != 0):
+            raise ModelError(f"joint {joint!r} sits at {j.pos.tolist()} in its body's frame: each arm joint must sit "
+                             "at its link's origin")
+    carriers = {idx.base_body, *idx.link_bodies}
+    for b in range(m.nbody):
+        if m.body_rootid[b] == m.body_rootid[idx.base_body] and b not in carriers and m.body_mass[b] > 0:
+            raise ModelError(f"body {m.body(b).name!r} carries {m.body_mass[b]:g} kg: only 'base' and link1..link7 may "
+                             "carry mass (merge a tool's inertia into link7)")
+
+
 def _zero_configuration(m: mujoco.MjModel, idx: Indices) -> tuple[np.ndarray, np.ndarray]:
     """Screw axes and zero-configuration poses of joint frames and ee, relative to the base frame."""
     d = mujoco.MjData(m)
@@ -196,6 +215,7 @@ def load(config: ModelConfig = ModelConfig()) -> Robot:
     except ValueError as e:
         raise ModelError(f"MuJoCo rejected {config.mjcf}: {e}") from None
     idx = _indices(m)
+    _check_tree(m, idx)
     axes, poses = _zero_configuration(m, idx)
     jnt = [m.body_jntadr[b] for b in idx.link_bodies]
     return Robot(

@@ -128,8 +128,8 @@ def test_momentum_is_conserved(robot):
     assert drift / scale < 1e-4, (drift, scale)
 
 
-def c_api_manipulability(m, d, idx, phi):
-    """lambda from MuJoCo's C API in float64: mj_jacSite and mj_fullM with eqs. (5)-(7), (12)."""
+def c_api_jacobian(m, d, idx, phi):
+    """J_ee from MuJoCo's C API in float64 at d.qpos with the arm at phi: mj_jacSite and mj_fullM with eqs. (5)-(7)."""
     d.qpos[idx.arm_qpos] = phi
     mujoco.mj_forward(m, d)
     jacp, jacr, full = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros((m.nv, m.nv))
@@ -137,15 +137,34 @@ def c_api_manipulability(m, d, idx, phi):
     mujoco.mj_fullM(m, d, full)
     j = np.vstack([jacp, jacr])
     j_bm = -np.linalg.solve(full[idx.base_qvel, idx.base_qvel], full[idx.base_qvel, idx.arm_qvel])
-    j_ee = j[:, idx.base_qvel] @ j_bm + j[:, idx.arm_qvel]
+    return j[:, idx.base_qvel] @ j_bm + j[:, idx.arm_qvel]
+
+
+def c_api_manipulability(m, d, idx, phi):
+    """lambda of eq. (12) from c_api_jacobian."""
+    j_ee = c_api_jacobian(m, d, idx, phi)
     return np.sqrt(np.linalg.det(j_ee @ j_ee.T))
+
+
+@pytest.mark.parametrize("overrides", [{}, {"base_mass": 40.0, "base_size": 0.6}])
+def test_zero_momentum_jacobian_matches_mujoco(overrides):
+    """kinematics.zero_momentum_jacobian (from qpos, the inertias summed by hand) against c_api_jacobian for 20
+    random arm configurations and base poses; a lighter base couples more."""
+    r = model.load(model.ModelConfig(**overrides))
+    m, idx = r.mj, r.idx
+    qs = random_qpos(np.random.default_rng(6), m, idx, 20)
+    got = np.asarray(jax.jit(jax.vmap(lambda q: K.zero_momentum_jacobian(r, q)))(jnp.asarray(qs, jnp.float32)))
+    d = mujoco.MjData(m)
+    for q, j in zip(qs, got):
+        d.qpos[:] = q
+        np.testing.assert_allclose(j, c_api_jacobian(m, d, idx, q[idx.arm_qpos]), atol=1e-5)
 
 
 def test_manipulability_gradient_matches_finite_differences(robot):
     m, idx = robot.mj, robot.idx
     qs = random_qpos(np.random.default_rng(3), m, idx, 8)
     qs[:, idx.arm_qpos] *= 0.6  # stay away from the joint limits, where lambda is tiny
-    grad = jax.jit(jax.vmap(lambda q: K.manipulability_and_gradient(robot, model.make_data(robot).replace(qpos=q))))
+    grad = jax.jit(jax.vmap(lambda q: K.manipulability_and_gradient(robot, q)))
     lam, g = (np.asarray(a) for a in grad(jnp.asarray(qs, jnp.float32)))
     d = mujoco.MjData(m)
     eps = 1e-6

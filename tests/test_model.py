@@ -2,6 +2,7 @@
 
 import copy
 import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -79,6 +80,22 @@ def test_mjcf_without_base(tmp_path):
     f = tmp_path / "nobase.xml"
     f.write_text(pathlib.Path(model.DEFAULT_MJCF).read_text().replace('name="base"', 'name="hull"'))
     with pytest.raises(model.ModelError, match="body 'base'"):
+        model.load(model.ModelConfig(mjcf=str(f)))
+
+
+TOOL = '<body name="tool" pos="0 0 0.05"><inertial pos="0 0 0" mass="0.5" diaginertia="1e-3 1e-3 1e-3"/>{}</body>'
+
+
+@pytest.mark.parametrize("old, new, message", [
+    ('<site name="ee"', TOOL.format("") + '<site name="ee"', "body 'tool' carries 0.5 kg"),
+    ('<site name="ee"', TOOL.format('<joint name="grip" type="slide" limited="false"/>') + '<site name="ee"', "14 degrees of freedom"),
+    ('<joint name="joint4"', '<joint name="joint4" pos="0 0 0.01"', "joint 'joint4' sits at [0.0, 0.0, 0.01]"),
+])
+def test_mjcf_beyond_what_the_kinematics_assume(tmp_path, old, new, message):
+    """A massive tool body, an extra joint, a hinge off its link's origin: one ModelError each, not a wrong J_ee."""
+    f = tmp_path / "changed.xml"
+    f.write_text(pathlib.Path(model.DEFAULT_MJCF).read_text().replace(old, new))
+    with pytest.raises(model.ModelError, match=re.escape(message)):
         model.load(model.ModelConfig(mjcf=str(f)))
 
 
