@@ -220,7 +220,7 @@ def obstacle_gradient(robot: Robot, cfg: ControllerConfig, d: mjx.Data, clearanc
 
 
 def refresh_gradient(robot: Robot, state: ControllerState, d: mjx.Data) -> ControllerState:
-    """Recompute the manipulability gradient of eq. (14) at d (the costly part of the controller)."""
+    """Recompute the manipulability gradient of eq. (14) at d.qpos."""
     return state.replace(grad_lambda=K.manipulability_and_gradient(robot, d.qpos)[1])
 
 

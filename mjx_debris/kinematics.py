@@ -96,9 +96,9 @@ def manipulability(robot: Robot, d: mjx.Data) -> jnp.ndarray:
 
 def point_jacobian(p: jnp.ndarray, base: jaxlie.SE3, axes: jnp.ndarray, anchors: jnp.ndarray,
                    moved: jnp.ndarray) -> jnp.ndarray:
-    """[J_v; J_w] (6, 6 + n) of a point p (in I) fixed to a body that the joints with `moved` (n,) = 1 carry, per
-    generalized velocity in MuJoCo's order: base linear velocity in I, base angular velocity in the base frame,
-    phidot. `axes` and `anchors` (n, 3) are the joints' axes and positions in I."""
+    """Eq. (6) for any point: [J_v; J_w] (6, 6 + n) of a point p (in I) fixed to a body that the joints with
+    `moved` (n,) = 1 carry, per generalized velocity in MuJoCo's order: base linear velocity in I, base angular
+    velocity in the base frame, phidot. `axes` and `anchors` (n, 3) are the joints' axes and positions in I."""
     r0 = base.rotation().as_matrix()
     arm_v = jnp.cross(axes, p - anchors) * moved[:, None]
     j_v = jnp.concatenate([jnp.eye(3), -jnp.cross(p - base.translation(), r0.T).T, arm_v.T], axis=1)
@@ -112,8 +112,8 @@ def zero_momentum_jacobian(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
 
     The same J_ee as generalized_jacobian, in a few hundred operations: cheap to differentiate, where MuJoCo's
     position stage (kinematics, com_pos, crb, jac) traced under reverse-mode AD to some 16,000 equations.
-    model.load checks what this relies on: only the base and the links carry mass, each joint sits at its link's
-    origin.
+    model.load checks what this relies on: the free joint and the arm hinges are the only joints, each hinge sits at
+    its link's origin, only the base and the links carry mass.
     """
     m, idx, n = robot.mjx, robot.idx, robot.n_arm
     bodies = np.array((idx.base_body,) + idx.link_bodies)
