@@ -7,18 +7,20 @@
 #           (and autotunes kernels on the card) while one is timed, as happened beside six others on 2026-12-21
 #   euler:  the same at batch 32768 and 65536 with the Euler integrator: the full env where physics costs least
 #   default: `python train.py` as a user runs it, alone on the card
+#   seed1:   the same with --train.seed 1: a second set of four seeds for the time to solve task 1
+#   anatomy: the step anatomy of task 1 at batch 32768, RK4 then Euler (half the limit each): where the Euler step goes
 #   scaled: a learning run with 4x the default's envs, episodes and updates (the same epochs), the candidate GPU default
 #   stall:  task 1 of four variants side by side, 8 seeds each (no saturation penalty; none and a 6-epoch warm-up;
 #           none and actor step 3e-4; the default, penalty 1): which keeps every seed from stalling; their metrics.csv
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|scaled|stall [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|scaled|stall [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|scaled|stall) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, scaled or stall)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled or stall)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -30,6 +32,10 @@ case $part in
   euler) timeout "$limit" python -m benchmarks.env_throughput --integrator euler --batch 32768 65536 --steps 5 \
            >"$out/euler.log" 2>&1 ;;
   default) timeout "$limit" python train.py --out /tmp/default --force >"$out/default.log" 2>&1 ;;
+  seed1) timeout "$limit" python train.py --train.seed 1 --out /tmp/seed1 --force >"$out/seed1.log" 2>&1 ;;
+  anatomy) for integrator in rk4 euler; do
+             timeout $((limit / 2)) python -m benchmarks.step_anatomy --batch 32768 --integrator $integrator
+           done >"$out/anatomy.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled --force >"$out/scaled.log" 2>&1 ;;
   stall) off="--td3.saturation-penalty 0" names=""
@@ -47,6 +53,6 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|scaled) for f in metrics.csv summary.json; do cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null; done ;;
+  default|seed1|scaled) for f in metrics.csv summary.json; do cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null; done ;;
 esac
 grep -h -v -i -E 'warp|^[WIE][0-9]{4}|slow_operation|^\*+$|Very slow|^$' "$out/$part.log" | tail -40
