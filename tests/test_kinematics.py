@@ -149,15 +149,23 @@ def c_api_manipulability(m, d, idx, phi):
 @pytest.mark.parametrize("overrides", [{}, {"base_mass": 40.0, "base_size": 0.6}])
 def test_zero_momentum_jacobian_matches_mujoco(overrides):
     """kinematics.zero_momentum_jacobian (from qpos, the inertias summed by hand) against c_api_jacobian for 20
-    random arm configurations and base poses; a lighter base couples more."""
+    random arm configurations and base poses, at the default base and a lighter, smaller one. The base's reaction
+    (J_ee minus the fixed-base J_m) is far above the tolerance, so a wrong mass matrix would show."""
     r = model.load(model.ModelConfig(**overrides))
     m, idx = r.mj, r.idx
     qs = random_qpos(np.random.default_rng(6), m, idx, 20)
     got = np.asarray(jax.jit(jax.vmap(lambda q: K.zero_momentum_jacobian(r, q)))(jnp.asarray(qs, jnp.float32)))
     d = mujoco.MjData(m)
+    reaction = 0.0
     for q, j in zip(qs, got):
         d.qpos[:] = q
-        np.testing.assert_allclose(j, c_api_jacobian(m, d, idx, q[idx.arm_qpos]), atol=1e-5)
+        expected = c_api_jacobian(m, d, idx, q[idx.arm_qpos])
+        np.testing.assert_allclose(j, expected, atol=1e-5)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, idx.ee_site)
+        reaction = max(reaction, np.abs(expected - np.vstack([jacp, jacr])[:, idx.arm_qvel]).max())
+    print(f"largest base reaction in J_ee: {reaction:.3g}")
+    assert reaction > 1e-2, reaction
 
 
 def test_manipulability_gradient_matches_finite_differences(robot):

@@ -88,7 +88,8 @@ TOOL = '<body name="tool" pos="0 0 0.05"><inertial pos="0 0 0" mass="0.5" diagin
 
 @pytest.mark.parametrize("old, new, message", [
     ('<site name="ee"', TOOL.format("") + '<site name="ee"', "body 'tool' carries 0.5 kg"),
-    ('<site name="ee"', TOOL.format('<joint name="grip" type="slide" limited="false"/>') + '<site name="ee"', "14 degrees of freedom"),
+    ('<site name="ee"', TOOL.format('<joint name="grip" type="slide" limited="false"/>') + '<site name="ee"',
+     "14 degrees of freedom"),
     ('<joint name="joint4"', '<joint name="joint4" pos="0 0 0.01"', "joint 'joint4' sits at [0.0, 0.0, 0.01]"),
 ])
 def test_mjcf_beyond_what_the_kinematics_assume(tmp_path, old, new, message):
