@@ -128,14 +128,20 @@ def test_momentum_is_conserved(robot):
     assert drift / scale < 1e-4, (drift, scale)
 
 
+def c_api_site_jacobian(m, d, idx):
+    """[J_b J_m] (6, nv) of eq. (6) from mj_jacSite at d's current kinematics."""
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    mujoco.mj_jacSite(m, d, jacp, jacr, idx.ee_site)
+    return np.vstack([jacp, jacr])
+
+
 def c_api_jacobian(m, d, idx, phi):
     """J_ee from MuJoCo's C API in float64 at d.qpos with the arm at phi: mj_jacSite and mj_fullM with eqs. (5)-(7)."""
     d.qpos[idx.arm_qpos] = phi
     mujoco.mj_forward(m, d)
-    jacp, jacr, full = np.zeros((3, m.nv)), np.zeros((3, m.nv)), np.zeros((m.nv, m.nv))
-    mujoco.mj_jacSite(m, d, jacp, jacr, idx.ee_site)
+    full = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, full)
-    j = np.vstack([jacp, jacr])
+    j = c_api_site_jacobian(m, d, idx)
     j_bm = -np.linalg.solve(full[idx.base_qvel, idx.base_qvel], full[idx.base_qvel, idx.arm_qvel])
     return j[:, idx.base_qvel] @ j_bm + j[:, idx.arm_qvel]
 
@@ -161,9 +167,7 @@ def test_zero_momentum_jacobian_matches_mujoco(overrides):
         d.qpos[:] = q
         expected = c_api_jacobian(m, d, idx, q[idx.arm_qpos])
         np.testing.assert_allclose(j, expected, atol=1e-5)
-        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
-        mujoco.mj_jacSite(m, d, jacp, jacr, idx.ee_site)
-        reaction = max(reaction, np.abs(expected - np.vstack([jacp, jacr])[:, idx.arm_qvel]).max())
+        reaction = max(reaction, np.abs(expected - c_api_site_jacobian(m, d, idx)[:, idx.arm_qvel]).max())
     print(f"largest base reaction in J_ee: {reaction:.3g}")
     assert reaction > 1e-2, reaction
 
