@@ -30,6 +30,7 @@ from flax import struct
 from mujoco import mjx
 
 from mjx_debris import kinematics as K
+from mjx_debris import linalg
 from mjx_debris.model import Robot
 
 
@@ -115,10 +116,8 @@ def saturate(grad_e: jnp.ndarray, max_error: tuple[float, float]) -> jnp.ndarray
 
 
 def null_vector(j_ee: jnp.ndarray) -> jnp.ndarray:
-    """Unit basis Z of the nullspace of a (6, 7) J_ee (eq. 15): signed 6x6 minors, continuous in phi."""
-    n = j_ee.shape[1]
-    minors = jnp.stack([(-1.0) ** i * jnp.linalg.det(jnp.delete(j_ee, i, axis=1, assume_unique_indices=True))
-                        for i in range(n)])
+    """Unit basis Z of the nullspace of a (6, 7) J_ee (eq. 15): its signed 6x6 minors, continuous in phi."""
+    minors = linalg.signed_minors(j_ee)
     return minors / (jnp.linalg.norm(minors) + 1e-12)
 
 
@@ -169,7 +168,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     # damped least squares J^T (J J^T + mu^2 I)^-1, mu = mu_0 (1 - lambda / lambda_lim) below lambda_lim, else 1e-6
     mu = cfg.pinv_damping * jnp.clip(1.0 - lam / cfg.lambda_lim, 0.0, 1.0) + 1e-6
     jjt = j_ee @ j_ee.T + mu**2 * jnp.eye(6)
-    j_pinv = jnp.linalg.solve(jjt, j_ee).T  # (n, 6)
+    j_pinv = linalg.spd_solve(jjt, j_ee).T  # (n, 6)
     grad_u = singularity_field_gradient(lam, state.grad_lambda, cfg.lambda_lim)
     u_s = -j_pinv.T @ grad_u if cfg.singularity_avoidance else jnp.zeros(6)  # eq. (21), world frame
 
@@ -185,12 +184,12 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
         u_ns = u_ns - cfg.obstacle_gain * z @ grad_obstacle
     phidd = j_pinv @ (a_des - jdot_phid) + z * u_ns
 
-    m_b, m_bm, m_m = K.mass_matrix_blocks(robot, d)
+    _, m_bm, m_m = K.mass_matrix_blocks(robot, d)
     c = d.qfrc_bias
     c_b, c_m = c[idx.base_qvel], c[idx.arm_qvel]
-    mb_inv_mbm = jnp.linalg.solve(m_b, m_bm)
-    h_star = m_m - m_bm.T @ mb_inv_mbm
-    c_star = c_m - mb_inv_mbm.T @ c_b
+    j_bm = K.coupling_jacobian(robot, d)  # -M_b^-1 M_bm, the one generalized_jacobian used
+    h_star = m_m + m_bm.T @ j_bm
+    c_star = c_m + j_bm.T @ c_b
     tau = jnp.clip(h_star @ phidd + c_star, -robot.torque_limit, robot.torque_limit)
 
     new_state = state.replace(integral=integral, jac_prev=j_ee)
