@@ -42,15 +42,8 @@ def equations(jaxpr) -> int:
     return total
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--batch", type=int, default=64)
-    p.add_argument("--task", type=int, default=1, choices=(1, 2))
-    p.add_argument("--integrator", default=model.ModelConfig.integrator, choices=sorted(model.INTEGRATORS))
-    a = p.parse_args()
-    robot = model.load(model.ModelConfig(integrator=a.integrator))
-    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
-
+def build_pieces(robot, env, batch: int) -> dict:
+    """{name: (jit(vmap(fn)), args)} for the pieces of the module docstring, on `batch` envs."""
     def precise(fn):
         """`fn` under EnvConfig.physics_precision, as env.step and env.reset apply it."""
         def wrapped(*args):
@@ -63,11 +56,11 @@ def main():
         g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
         return C.control_period(robot, env.ctrl_cfg, state.ctrl, state.data, g_ee, jnp.zeros(6), env.substeps)
 
-    keys = jax.random.split(jax.random.PRNGKey(0), a.batch)
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
-    actions = jax.random.uniform(jax.random.PRNGKey(1), (a.batch, 6), minval=-1.0, maxval=1.0)
-    raw_data = batch_data(robot, a.batch)
-    pieces = {
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (batch, 6), minval=-1.0, maxval=1.0)
+    raw_data = batch_data(robot, batch)
+    return {
         "raw physics": (raw_rollout(robot, env.substeps), (raw_data,)),
         "control period": (jax.jit(jax.vmap(control_period)), (state,)),
         "gradient": (jax.jit(jax.vmap(precise(lambda s: K.manipulability_and_gradient(robot, s.data.qpos)))), (state,)),
@@ -75,6 +68,17 @@ def main():
         "observation": (jax.jit(jax.vmap(precise(lambda s: env.observe(s.data, s.task)))), (state,)),
         "env.step": (jax.jit(jax.vmap(env.step)), (state, actions)),
     }
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--task", type=int, default=1, choices=(1, 2))
+    p.add_argument("--integrator", default=model.ModelConfig.integrator, choices=sorted(model.INTEGRATORS))
+    a = p.parse_args()
+    robot = model.load(model.ModelConfig(integrator=a.integrator))
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
+    pieces = build_pieces(robot, env, a.batch)
     sizes = {name: equations(jax.make_jaxpr(fn)(*args).jaxpr) for name, (fn, args) in pieces.items()}
     compiled = compile_all(pieces)
     print(f"{'piece':>15} {'ms per agent step':>18} {'of env.step':>12} {'jaxpr eqns':>11}"
