@@ -129,6 +129,9 @@ def main():
         by_line[(ours, kind)][1] += 1
         by_kind[kind] += dur / a.calls
     total = sum(by_kind.values())
+    unmatched = sorted({op for op, _ in events if op not in origins})
+    if unmatched:
+        print(f"{len(unmatched)} op names not in the module's HLO, e.g. {', '.join(unmatched[:8])}")
     print(f"{a.piece} ({device_name()}, batch {a.batch}, task {a.task}, {a.integrator}, {env.substeps} substeps): "
           f"{len(events) / a.calls:,.0f} ops per call, {total / 1e3:.2f} ms of op time in {wall_us / 1e3:.2f} ms wall")
     print(f"{'ms per call':>12} {'share':>6} {'ops':>6}  line, op kind")
