@@ -115,12 +115,6 @@ def saturate(grad_e: jnp.ndarray, max_error: tuple[float, float]) -> jnp.ndarray
     return jnp.concatenate(parts)
 
 
-def null_vector(j_ee: jnp.ndarray) -> jnp.ndarray:
-    """Unit basis Z of the nullspace of a (6, 7) J_ee (eq. 15): its signed 6x6 minors, continuous in phi."""
-    minors = linalg.signed_minors(j_ee)
-    return minors / (jnp.linalg.norm(minors) + 1e-12)
-
-
 def singularity_field_gradient(lam: jnp.ndarray, grad_lambda: jnp.ndarray, lambda_lim: float) -> jnp.ndarray:
     """Eq. (20): gradient of the potential U_lambda of eq. (19), zero above lambda_lim."""
     lam_safe = jnp.maximum(lam, 1e-6)
@@ -149,7 +143,8 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     dt = robot.mjx.opt.timestep
     idx = robot.idx
     j_ee = K.generalized_jacobian(robot, d)
-    lam = K.manipulability_of(j_ee)
+    minors = linalg.signed_minors(j_ee)
+    lam = jnp.linalg.norm(minors)  # eq. (12) by Cauchy-Binet, as K.manipulability_of
     g_ee = ee_pose(robot, d)
     rot = g_ee.rotation().as_matrix()
     phid = d.qvel[idx.arm_qvel]
@@ -176,7 +171,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     a_des = jnp.concatenate([rot @ u_pid[:3] + jnp.cross(twist_world[3:], twist_world[:3]), rot @ u_pid[3:]]) + u_s
     jdot_phid = (j_ee - state.jac_prev) / dt @ phid
 
-    z = null_vector(j_ee)
+    z = minors / (lam + 1e-12)  # unit basis Z of the nullspace of J_ee (eq. 15), continuous in phi
     v_int = z @ phid  # internal motion v, N phid = Z v
     v_ref = 0.0 if internal_rate is None else internal_rate
     u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * (v_int - v_ref)  # eqs. (16)-(18)

@@ -1,7 +1,11 @@
-"""Small dense linear algebra (6 x 6, 6 x 7) written as gathers, products and sums.
+"""Small dense linear algebra (6 x 6, 6 x 7) without jnp.linalg's factorisations.
 
 Under vmap on a GPU, jnp.linalg's det and solve become batched LU custom calls (with pivot and triangular-solve
-kernels) per matrix and physics step; these unrolled forms fuse into the elementwise kernels around them.
+kernels) per matrix and physics step. The minors are a Laplace expansion of gathers, products and sums, six
+levels for a 6 x 7 matrix; the Cholesky solve is written entry by entry, elementwise over the batch, so that XLA
+fuses it into a few kernels (its vectorised recursion left a kernel per column and row on an H100; the minors'
+entry-by-entry form, 848 equations, made the controller's compile on a CPU a fifth slower: benchmarks/RESULTS.md,
+"Kernels of one step").
 """
 
 from __future__ import annotations
@@ -41,15 +45,27 @@ def signed_minors(a: jnp.ndarray) -> jnp.ndarray:
 def spd_solve(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """x = a^-1 b for a symmetric positive definite (n, n) a and an (n, k) b: a = L L^T, then L y = b, L^T x = y."""
     n = a.shape[-1]
-    below = np.arange(n)
-    l = jnp.zeros((n, 0), a.dtype)
+    l = [[None] * n for _ in range(n)]
     for j in range(n):
-        column = a[:, j] - jnp.sum(l * l[j], axis=1)
-        l = jnp.concatenate([l, jnp.where(below >= j, column / jnp.sqrt(column[j]), 0.0)[:, None]], axis=1)
-    y = jnp.zeros((0, b.shape[1]), b.dtype)
+        diagonal = a[j, j]
+        for k in range(j):
+            diagonal = diagonal - l[j][k] * l[j][k]
+        l[j][j] = jnp.sqrt(diagonal)
+        for i in range(j + 1, n):
+            entry = a[i, j]
+            for k in range(j):
+                entry = entry - l[i][k] * l[j][k]
+            l[i][j] = entry / l[j][j]
+    y = []
     for i in range(n):
-        y = jnp.concatenate([y, ((b[i] - jnp.sum(l[i, :i, None] * y, axis=0)) / l[i, i])[None]])
-    x = jnp.zeros((0, b.shape[1]), b.dtype)
+        row = b[i]
+        for k in range(i):
+            row = row - l[i][k] * y[k]
+        y.append(row / l[i][i])
+    x = [None] * n
     for i in reversed(range(n)):
-        x = jnp.concatenate([((y[i] - jnp.sum(l[i + 1:, i, None] * x, axis=0)) / l[i, i])[None], x])
-    return x
+        row = y[i]
+        for k in range(i + 1, n):
+            row = row - l[k][i] * x[k]
+        x[i] = row / l[i][i]
+    return jnp.stack(x)
