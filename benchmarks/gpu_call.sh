@@ -12,15 +12,17 @@
 #   scaled: a learning run with 4x the default's envs, episodes and updates (the same epochs), the candidate GPU default
 #   stall:  task 1 of four variants side by side, 8 seeds each (no saturation penalty; none and a 6-epoch warm-up;
 #           none and actor step 3e-4; the default, penalty 1): which keeps every seed from stalling; their metrics.csv
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall [SECONDS]   (limit for the part: 520)
+#   kernels: Euler at batch 32768: the step anatomy, the env curve (32768, 65536), and the control period's ops by
+#           source line with command buffers off (a third of the limit each): what the entry-by-entry linalg bought
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled or stall)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall or kernels)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -36,6 +38,11 @@ case $part in
   anatomy) for integrator in rk4 euler; do
              timeout $((limit / 2)) python -m benchmarks.step_anatomy --batch 32768 --integrator $integrator
            done >"$out/anatomy.log" 2>&1 ;;
+  kernels) { timeout $((limit / 3)) python -m benchmarks.step_anatomy --batch 32768 --integrator euler
+             timeout $((limit / 3)) python -m benchmarks.env_throughput --integrator euler --batch 32768 65536 --steps 5
+             XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 3)) python -m benchmarks.kernel_profile \
+               --batch 32768 --integrator euler --piece "control period"
+           } >"$out/kernels.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled --force >"$out/scaled.log" 2>&1 ;;
   stall) off="--td3.saturation-penalty 0" names=""
