@@ -13,7 +13,7 @@
 #   stall:  task 1 of four variants side by side, 8 seeds each (no saturation penalty; none and a 6-epoch warm-up;
 #           none and actor step 3e-4; the default, penalty 1): which keeps every seed from stalling; their metrics.csv
 #   kernels: Euler at batch 32768: the step anatomy, the env curve (32768, 65536), and the control period's ops by
-#           source line with command buffers off (a third of the limit each): what the entry-by-entry linalg bought
+#           source line with command buffers off (a third of the limit each): where the controller's time goes
 # Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.

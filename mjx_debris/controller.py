@@ -30,7 +30,6 @@ from flax import struct
 from mujoco import mjx
 
 from mjx_debris import kinematics as K
-from mjx_debris import linalg
 from mjx_debris.model import Robot
 
 
@@ -115,6 +114,14 @@ def saturate(grad_e: jnp.ndarray, max_error: tuple[float, float]) -> jnp.ndarray
     return jnp.concatenate(parts)
 
 
+def null_vector(j_ee: jnp.ndarray) -> jnp.ndarray:
+    """Unit basis Z of the nullspace of a (6, 7) J_ee (eq. 15): signed 6x6 minors, continuous in phi."""
+    n = j_ee.shape[1]
+    minors = jnp.stack([(-1.0) ** i * jnp.linalg.det(jnp.delete(j_ee, i, axis=1, assume_unique_indices=True))
+                        for i in range(n)])
+    return minors / (jnp.linalg.norm(minors) + 1e-12)
+
+
 def singularity_field_gradient(lam: jnp.ndarray, grad_lambda: jnp.ndarray, lambda_lim: float) -> jnp.ndarray:
     """Eq. (20): gradient of the potential U_lambda of eq. (19), zero above lambda_lim."""
     lam_safe = jnp.maximum(lam, 1e-6)
@@ -143,8 +150,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     dt = robot.mjx.opt.timestep
     idx = robot.idx
     j_ee = K.generalized_jacobian(robot, d)
-    minors = linalg.signed_minors(j_ee)
-    lam = jnp.linalg.norm(minors)  # eq. (12) by Cauchy-Binet, as K.manipulability_of
+    lam = K.manipulability_of(j_ee)
     g_ee = ee_pose(robot, d)
     rot = g_ee.rotation().as_matrix()
     phid = d.qvel[idx.arm_qvel]
@@ -163,7 +169,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     # damped least squares J^T (J J^T + mu^2 I)^-1, mu = mu_0 (1 - lambda / lambda_lim) below lambda_lim, else 1e-6
     mu = cfg.pinv_damping * jnp.clip(1.0 - lam / cfg.lambda_lim, 0.0, 1.0) + 1e-6
     jjt = j_ee @ j_ee.T + mu**2 * jnp.eye(6)
-    j_pinv = linalg.spd_solve(jjt, j_ee).T  # (n, 6)
+    j_pinv = jnp.linalg.solve(jjt, j_ee).T  # (n, 6)
     grad_u = singularity_field_gradient(lam, state.grad_lambda, cfg.lambda_lim)
     u_s = -j_pinv.T @ grad_u if cfg.singularity_avoidance else jnp.zeros(6)  # eq. (21), world frame
 
@@ -171,7 +177,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     a_des = jnp.concatenate([rot @ u_pid[:3] + jnp.cross(twist_world[3:], twist_world[:3]), rot @ u_pid[3:]]) + u_s
     jdot_phid = (j_ee - state.jac_prev) / dt @ phid
 
-    z = minors / (lam + 1e-12)  # unit basis Z of the nullspace of J_ee (eq. 15), continuous in phi
+    z = null_vector(j_ee)
     v_int = z @ phid  # internal motion v, N phid = Z v
     v_ref = 0.0 if internal_rate is None else internal_rate
     u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * (v_int - v_ref)  # eqs. (16)-(18)
@@ -179,12 +185,12 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
         u_ns = u_ns - cfg.obstacle_gain * z @ grad_obstacle
     phidd = j_pinv @ (a_des - jdot_phid) + z * u_ns
 
-    _, m_bm, m_m = K.mass_matrix_blocks(robot, d)
+    m_b, m_bm, m_m = K.mass_matrix_blocks(robot, d)
     c = d.qfrc_bias
     c_b, c_m = c[idx.base_qvel], c[idx.arm_qvel]
-    j_bm = K.coupling_jacobian(robot, d)  # -M_b^-1 M_bm, the one generalized_jacobian used
-    h_star = m_m + m_bm.T @ j_bm
-    c_star = c_m + j_bm.T @ c_b
+    mb_inv_mbm = jnp.linalg.solve(m_b, m_bm)
+    h_star = m_m - m_bm.T @ mb_inv_mbm
+    c_star = c_m - mb_inv_mbm.T @ c_b
     tau = jnp.clip(h_star @ phidd + c_star, -robot.torque_limit, robot.torque_limit)
 
     new_state = state.replace(integral=integral, jac_prev=j_ee)

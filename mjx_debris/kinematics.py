@@ -13,7 +13,6 @@ import jaxlie
 import numpy as np
 from mujoco import mjx
 
-from mjx_debris import linalg
 from mjx_debris.model import Robot
 
 
@@ -63,7 +62,7 @@ def mass_matrix_blocks(robot: Robot, d: mjx.Data) -> tuple[jnp.ndarray, jnp.ndar
 def coupling_jacobian(robot: Robot, d: mjx.Data) -> jnp.ndarray:
     """Eqs. (4)-(5): J_bm = -M_b^-1 M_bm, the base velocity V_b = J_bm phidot at zero momentum (6, n)."""
     m_b, m_bm, _ = mass_matrix_blocks(robot, d)
-    return -linalg.spd_solve(m_b, m_bm)
+    return -jnp.linalg.solve(m_b, m_bm)
 
 
 def site_jacobian(robot: Robot, d: mjx.Data) -> jnp.ndarray:
@@ -86,8 +85,8 @@ def position_stage(robot: Robot, d: mjx.Data) -> mjx.Data:
 
 
 def manipulability_of(j_ee: jnp.ndarray) -> jnp.ndarray:
-    """Eq. (12): lambda = sqrt(det(J_ee J_ee^T)) of a (6, 7) J_ee, as the norm of its signed minors (Cauchy-Binet)."""
-    return jnp.sqrt(jnp.sum(linalg.signed_minors(j_ee) ** 2))
+    """Eq. (12): lambda = sqrt(det(J_ee J_ee^T))."""
+    return jnp.sqrt(jnp.maximum(jnp.linalg.det(j_ee @ j_ee.T), 0.0))
 
 
 def manipulability(robot: Robot, d: mjx.Data) -> jnp.ndarray:
@@ -133,7 +132,7 @@ def zero_momentum_jacobian(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
             + jnp.einsum("kai,kab,kbj->ij", j_w, inertia, j_w)
             + jnp.diag(jnp.concatenate([m.dof_armature[idx.base_qvel], m.dof_armature[idx.arm_qvel]])))
     j_site = point_jacobian(frames[-1, :3, 3], base, axes, origin[1:], jnp.ones(n, qpos.dtype))
-    return j_site[:, 6:] - j_site[:, :6] @ linalg.spd_solve(mass[:6, :6], mass[:6, 6:])
+    return j_site[:, 6:] - j_site[:, :6] @ jnp.linalg.solve(mass[:6, :6], mass[:6, 6:])
 
 
 def manipulability_and_gradient(robot: Robot, qpos: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
