@@ -6,7 +6,8 @@ In one run on one device, each piece compiled separately (all at once, in parall
 warm-up):
 raw mjx.step + jac for the epoch's physics steps (the ceiling), the env alone (K steps, random actions),
 collection (K steps: act + env + buffer insert), learning (G updates incl. sampling), all vmapped over the
-seeds; then `--epochs` epochs of the real donating epoch function, without and with the host fetch of
+seeds, from the freshly initialized carry and again from the carry after one epoch (the state the timed epochs
+start from); then `--epochs` epochs of the real donating epoch function, without and with the host fetch of
 the metrics, and the allocator's peak bytes. Prints a line per piece and, last, one JSON line.
 """
 
@@ -74,6 +75,8 @@ def main():
         record("learn (sample+update)", time_compiled(fns["learn"], carry))
         carry, _ = fns["epoch"](carry)  # the donating epoch that run.train uses
         jax.block_until_ready(carry)
+        record("collect, after one epoch", time_compiled(fns["collect"], carry))
+        record("learn, after one epoch", time_compiled(fns["learn"], carry))
         for name, fetch in (("whole epoch", jax.block_until_ready), ("epoch incl. host fetch", jax.device_get)):
             t0 = time.perf_counter()
             for _ in range(a.epochs):

@@ -14,15 +14,20 @@
 #           none and actor step 3e-4; the default, penalty 1): which keeps every seed from stalling; their metrics.csv
 #   kernels: Euler at batch 32768: the step anatomy, the env curve (32768, 65536), and the control period's ops by
 #           source line with command buffers off (a third of the limit each): where the controller's time goes
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels [SECONDS]   (limit for the part: 520)
+#   versus:  Euler at batch 32768: the step anatomy, then the env at 32768 against its ceiling, each first for the package
+#            copied into .before/mjx_debris (carry .before; PYTHONPATH puts it first), then the tree's (a quarter of
+#            the limit each): a change against its parent on one card in one call
+#   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
+#            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall or kernels)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -43,6 +48,20 @@ case $part in
              XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 3)) python -m benchmarks.kernel_profile \
                --batch 32768 --integrator euler --piece "control period"
            } >"$out/kernels.log" 2>&1 ;;
+  versus) [ -d .before/mjx_debris ] || { echo "versus: no .before/mjx_debris"; exit 2; }
+          for what in step_anatomy env_throughput; do
+            for tree in .before .; do
+              echo "== $what, package of $tree"
+              args="--batch 32768 --integrator euler"
+              [ $what = env_throughput ] && args="--integrator euler --batch 32768 --steps 5"
+              PYTHONPATH=$PWD/$tree:$PYTHONPATH timeout $((limit / 4)) python -P -c \
+                "import mjx_debris, runpy, sys; print(mjx_debris.__file__); sys.argv[0] = '$what'; \
+                 runpy.run_module('benchmarks.$what', run_name='__main__')" $args
+            done
+          done >"$out/versus.log" 2>&1 ;;
+  epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3
+           timeout $((limit / 3)) python -m benchmarks.learner_throughput --batch 256 --task 2
+         } >"$out/epoch.log" 2>&1 ;;
   scaled) timeout "$limit" python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \
             --train.updates-per-epoch 2560 --out /tmp/scaled --force >"$out/scaled.log" 2>&1 ;;
   stall) off="--td3.saturation-penalty 0" names=""
