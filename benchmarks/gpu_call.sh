@@ -15,8 +15,8 @@
 #   kernels: Euler at batch 32768: the step anatomy, the env curve (32768, 65536), and the control period's ops by
 #           source line with command buffers off (a third of the limit each): where the controller's time goes
 #   versus:  Euler at batch 32768: the step anatomy, then the env at 32768 against its ceiling, each first for the package
-#            copied into .before/mjx_debris (carry .before; PYTHONPATH puts it first), then the tree's (a quarter of
-#            the limit each): a change against its parent on one card in one call
+#            copied with models/ into .before/ (carry .before; PYTHONPATH puts it first; it finds its MJCF beside it),
+#            then the tree's (a quarter of the limit each): a change against its parent on one card in one call
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
 # Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch [SECONDS]   (limit for the part: 520)
@@ -48,7 +48,7 @@ case $part in
              XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 3)) python -m benchmarks.kernel_profile \
                --batch 32768 --integrator euler --piece "control period"
            } >"$out/kernels.log" 2>&1 ;;
-  versus) [ -d .before/mjx_debris ] || { echo "versus: no .before/mjx_debris"; exit 2; }
+  versus) [ -d .before/mjx_debris ] && [ -d .before/models ] || { echo "versus: no .before/mjx_debris or .before/models"; exit 2; }
           for what in step_anatomy env_throughput; do
             for tree in .before .; do
               echo "== $what, package of $tree"
