@@ -49,3 +49,10 @@ def device_turn():
             yield
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def spread_episodes(state, episode_steps: int):
+    """A batch of fresh env states (env.reset) with their episode lengths spread over 0 .. episode_steps - 1, so that
+    batch / episode_steps envs finish at every step, as in a long run whose episodes ended at different times."""
+    return state.replace(episode_length=jax.numpy.arange(state.episode_length.shape[0], dtype=jax.numpy.int32)
+                         % episode_steps)

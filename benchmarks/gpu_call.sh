@@ -17,17 +17,20 @@
 #   versus:  Euler at batch 32768: the step anatomy, then the env at 32768 against its ceiling, each first for the package
 #            copied with models/ into .before/ (carry .before; PYTHONPATH puts it first; it finds its MJCF beside it),
 #            then the tree's (a quarter of the limit each): a change against its parent on one card in one call
+#   reset:   Euler: the step anatomy at 32768 (both whole steps), then the env at 32768 and 65536 against its ceiling,
+#            first as jit(vmap(env.step)), then as env.step_batch (a third of the limit each): what building fresh
+#            episodes only for the envs that finished saves, on one card in one call
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -59,6 +62,11 @@ case $part in
                  runpy.run_module('benchmarks.$what', run_name='__main__')" $args
             done
           done >"$out/versus.log" 2>&1 ;;
+  reset) { timeout $((limit / 3)) python -m benchmarks.step_anatomy --batch 32768 --integrator euler
+           for form in --per-instance ""; do
+             timeout $((limit / 3)) python -m benchmarks.env_throughput --integrator euler --batch 32768 65536 --steps 5 $form
+           done
+         } >"$out/reset.log" 2>&1 ;;
   epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3
            timeout $((limit / 3)) python -m benchmarks.learner_throughput --batch 256 --task 2
          } >"$out/epoch.log" 2>&1 ;;

@@ -1,15 +1,18 @@
 """Where the time of one agent step (`env.step`) goes: its pieces timed alone at one batch, in one run on one device.
 
 Usage: python -m benchmarks.step_anatomy [--batch 64] [--task 1|2] [--integrator rk4|euler]
-Pieces, each jit(vmap(...)) over the batch, compiled together (`benchmarks.common.compile_all`), then timed alone
-(best of 3 after a warm-up):
+Pieces, each jit(vmap(...)) over the batch (env.step_batch: jit), compiled together (`benchmarks.common.compile_all`),
+then timed alone (best of 3 after a warm-up):
   raw physics      the ceiling: `substeps` raw mjx.step + ee Jacobian (benchmarks/mjx_ceiling.py)
   control period   controller.control_period: the manipulability gradient, then `substeps` controlled steps
                    (the obstacle term is left out: controller.obstacle_gain is 0 by default)
   gradient         kinematics.manipulability_and_gradient alone (inside control period, once per agent step)
   reset branch     the fresh episode that `env.step` builds for every env and keeps only where one ended
   observation      env.observe
-  env.step         the whole agent step (random actions)
+  env.step         the whole agent step (random actions), jit(vmap(env.step))
+  env.step_batch   the same with the fresh episodes built only for the envs that finished (Env.step_batch)
+Both whole steps start from fresh starts whose episode lengths are spread out (`benchmarks.common.spread_episodes`:
+batch / episode_steps envs finish at each step).
 Also the size of each piece's jaxpr (equations, nested ones included): what tracing and XLA compile work through.
 Prints a line per piece and, last, one JSON line.
 """
@@ -22,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 
-from benchmarks.common import compile_all, device_name, device_turn, time_compiled
+from benchmarks.common import compile_all, device_name, device_turn, spread_episodes, time_compiled
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -31,19 +34,21 @@ from mjx_debris import model
 
 
 def equations(jaxpr) -> int:
-    """Equations of a jaxpr, counting those of the jaxprs nested in its primitives (scan bodies, calls)."""
+    """Equations of a jaxpr, counting those of the jaxprs nested in its primitives (scan bodies, calls, every
+    branch of a cond)."""
     total = 0
     for eqn in jaxpr.eqns:
         total += 1
         for param in eqn.params.values():
-            inner = getattr(param, "jaxpr", None)
-            if inner is not None:
-                total += equations(getattr(inner, "jaxpr", inner))
+            for inner in param if isinstance(param, tuple) else (param,):
+                inner = getattr(inner, "jaxpr", None)
+                if inner is not None:
+                    total += equations(getattr(inner, "jaxpr", inner))
     return total
 
 
 def build_pieces(robot, env, batch: int) -> dict:
-    """{name: (jit(vmap(fn)), args)} for the pieces of the module docstring, on `batch` envs."""
+    """{name: (jit(fn), args)} for the pieces of the module docstring, on `batch` envs."""
     def precise(fn):
         """`fn` under EnvConfig.physics_precision, as env.step and env.reset apply it."""
         def wrapped(*args):
@@ -58,6 +63,7 @@ def build_pieces(robot, env, batch: int) -> dict:
 
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     state = jax.jit(jax.vmap(env.reset))(keys)
+    spread = spread_episodes(state, env.cfg.episode_steps)
     actions = jax.random.uniform(jax.random.PRNGKey(1), (batch, 6), minval=-1.0, maxval=1.0)
     raw_data = batch_data(robot, batch)
     return {
@@ -66,7 +72,8 @@ def build_pieces(robot, env, batch: int) -> dict:
         "gradient": (jax.jit(jax.vmap(precise(lambda s: K.manipulability_and_gradient(robot, s.data.qpos)))), (state,)),
         "reset branch": (jax.jit(jax.vmap(precise(env._start))), (keys,)),
         "observation": (jax.jit(jax.vmap(precise(lambda s: env.observe(s.data, s.task)))), (state,)),
-        "env.step": (jax.jit(jax.vmap(env.step)), (state, actions)),
+        "env.step": (jax.jit(jax.vmap(env.step)), (spread, actions)),
+        "env.step_batch": (jax.jit(env.step_batch), (spread, actions)),
     }
 
 

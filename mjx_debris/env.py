@@ -4,7 +4,8 @@ One agent step: action a in [-1, 1]^6 (through `planner.shield` with EnvConfig.s
 V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) from the current ee pose ->
 `substeps` controller/physics steps (controller.control_period) -> capture point moves (tasks) -> observations
 s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
-inside `step`. A 7th action entry, when given, is a commanded internal motion rate (rad/s; `controller.control`'s
+inside `step` (`step_batch`: of a batch, building fresh episodes only for the instances that finished; the
+same states). A 7th action entry, when given, is a commanded internal motion rate (rad/s; `controller.control`'s
 internal_rate, not in the paper): the agents of this package act with 6, `benchmarks/path_teacher.py` with 7.
 
 Choices the paper leaves open (GUIDE.md section 4):
@@ -46,6 +47,9 @@ HOME = (0.0, 0.7, 0.0, -1.4, 0.0, 0.9, 0.0)  # dexterous arm configuration the e
 N_LINKS = 7
 OBS_C_SIZE = 38  # eq. (30): 7 + 7 + 8 * 3
 PRECISIONS = ("highest", "high", "default")  # jax.default_matmul_precision levels for EnvConfig.physics_precision
+# Env.step_batch builds the fresh episodes of the finished envs in pools of ceil(batch / RESET_POOL_SHARE), each at
+# the cost of that many envs; a batch whose episodes are spread out finishes batch / episode_steps a step: one pool.
+RESET_POOL_SHARE = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -201,7 +205,8 @@ def euler(rot: jaxlie.SO3) -> jnp.ndarray:
 
 
 class Env:
-    """Pure reset/step closures over a robot and static configs; use jax.jit(jax.vmap(env.step))."""
+    """Pure reset/step closures over a robot and static configs; use jax.jit(env.step_batch) (or
+    jax.jit(jax.vmap(env.step)), which builds a fresh episode for every instance at every step)."""
 
     def __init__(self, robot: Robot, cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int):
         timestep = float(robot.mj.opt.timestep)
@@ -281,16 +286,28 @@ class Env:
     def step(self, state: State, action: jnp.ndarray) -> State:
         """One agent step: eq. (29) target, controller substeps, eqs. (30)-(38), termination, auto-reset."""
         with jax.default_matmul_precision(self.cfg.physics_precision):
-            return self._step(state, action)
+            return self._restart(*self._advance(state, action))
+
+    def step_batch(self, states: State, actions: jnp.ndarray) -> State:
+        """`step` of a batch (leading axis of `states` and `actions`), the same states, with the auto-reset built
+        for the finished envs only (`_restart_finished`)."""
+        with jax.default_matmul_precision(self.cfg.physics_precision):
+            return self._restart_finished(*jax.vmap(self._advance)(states, actions))
+
+    def _fresh(self, key: jax.Array) -> dict:
+        """The State fields that a new episode sets; the others describe the step that ended the last one."""
+        d, ctrl, t, obs_c, obs_o = self._start(key)
+        zero = jnp.zeros(())
+        return {"data": d, "ctrl": ctrl, "task": t, "obs_c": obs_c, "obs_o": obs_o, "return_c": zero,
+                "return_o": zero, "episode_length": jnp.zeros((), jnp.int32), "success": jnp.array(False)}
 
     def _reset(self, key: jax.Array) -> State:
         key, k_start = jax.random.split(key)
-        d, ctrl, t, obs_c, obs_o = self._start(k_start)
+        fresh = self._fresh(k_start)
         zero, false, count = jnp.zeros(()), jnp.array(False), jnp.zeros((), jnp.int32)
-        return State(data=d, ctrl=ctrl, task=t, obs_c=obs_c, obs_o=obs_o,
-                     rewards={k: zero for k in ("r_c1", "r_c2", "r_c3", "r_o1", "r_o2")}, reward_c=zero,
-                     reward_o=zero, terminated=false, truncated=false, final_obs_c=obs_c, final_obs_o=obs_o,
-                     return_c=zero, return_o=zero, episode_length=count, success=false,
+        obs_c, d = fresh["obs_c"], fresh["data"]
+        return State(**fresh, rewards={k: zero for k in ("r_c1", "r_c2", "r_c3", "r_o1", "r_o2")}, reward_c=zero,
+                     reward_o=zero, terminated=false, truncated=false, final_obs_c=obs_c, final_obs_o=fresh["obs_o"],
                      final={"return_c": zero, "return_o": zero, "length": count, "success": false},
                      steps=count, key=key,
                      metrics={"distance": jnp.linalg.norm(obs_c[14:17] - obs_c[26:29]),
@@ -299,7 +316,33 @@ class Env:
                               "self_distance": zero, "self_collision": false, "nan": false,
                               "nan_resets": count})
 
-    def _step(self, state: State, action: jnp.ndarray) -> State:
+    def _restart(self, state: State, key: jax.Array) -> State:
+        """`state` with a fresh episode from `key` where its last step ended the episode."""
+        done = state.terminated | state.truncated
+        return state.replace(**{name: jax.tree.map(lambda new, old: jnp.where(done, new, old), value,
+                                                   getattr(state, name))
+                                for name, value in self._fresh(key).items()})
+
+    def _restart_finished(self, states: State, keys: jax.Array) -> State:
+        """`_restart` of a batch, building fresh episodes only for the envs that finished: in pools of
+        ceil(batch / RESET_POOL_SHARE) envs, gathered from their keys and scattered back, one pool after another
+        until none is left (none at all when no env finished)."""
+        n = states.terminated.shape[0]
+        pool = -(-n // RESET_POOL_SHARE)
+
+        def next_pool(carry):
+            s, waiting = carry
+            (rows,) = jnp.nonzero(waiting, size=pool, fill_value=n)  # fill rows are out of range: dropped below
+            fresh = jax.vmap(self._fresh)(keys[jnp.minimum(rows, n - 1)])
+            s = s.replace(**{name: jax.tree.map(lambda old, new: old.at[rows].set(new, mode="drop"),
+                                                getattr(s, name), value) for name, value in fresh.items()})
+            return s, waiting.at[rows].set(False, mode="drop")
+
+        return jax.lax.while_loop(lambda carry: jnp.any(carry[1]), next_pool,
+                                  (states, states.terminated | states.truncated))[0]
+
+    def _advance(self, state: State, action: jnp.ndarray) -> tuple[State, jax.Array]:
+        """`step` up to the auto-reset: the state after the step, and the key of the episode that would follow."""
         cfg, robot = self.cfg, self.robot
         key, k_walk, k_reset = jax.random.split(state.key, 3)
         if action.shape not in ((6,), (7,)):
@@ -336,24 +379,20 @@ class Env:
         obs_c, obs_o = jnp.where(finite, obs_c, state.obs_c), jnp.where(finite, obs_o, state.obs_o)
         length = state.episode_length + 1
         truncated = ~terminated & (length >= cfg.episode_steps)
-        done = terminated | truncated
         ret_c, ret_o = state.return_c + r_c, state.return_o + r_o
 
-        running = (d, ctrl, t, obs_c, obs_o, ret_c, ret_o, length, success)
-        fresh = self._start(k_reset) + (jnp.zeros(()), jnp.zeros(()), jnp.zeros((), jnp.int32), jnp.array(False))
-        d, ctrl, t, new_obs_c, new_obs_o, new_ret_c, new_ret_o, new_length, new_success = jax.tree.map(
-            lambda a, b: jnp.where(done, a, b), fresh, running)
-        return State(data=d, ctrl=ctrl, task=t, obs_c=new_obs_c, obs_o=new_obs_o, rewards=terms, reward_c=r_c,
-                     reward_o=r_o, terminated=terminated, truncated=truncated, final_obs_c=obs_c, final_obs_o=obs_o,
-                     return_c=new_ret_c, return_o=new_ret_o, episode_length=new_length, success=new_success,
-                     final={"return_c": ret_c, "return_o": ret_o, "length": length, "success": success},
-                     steps=state.steps + 1, key=key,
-                     metrics={"distance": jnp.where(finite, dist, 0.0),
-                              "manipulability": jnp.where(finite, lam, 0.0),
-                              "field_active": finite & jnp.any(info["field_active"]),
-                              "obstacle_distance": jnp.where(finite, obstacle_dist, 0.0),
-                              "self_distance": jnp.where(finite, self_dist, 0.0), "self_collision": self_collision,
-                              "nan": ~finite, "nan_resets": state.metrics["nan_resets"] + (~finite).astype(jnp.int32)})
+        after = State(data=d, ctrl=ctrl, task=t, obs_c=obs_c, obs_o=obs_o, rewards=terms, reward_c=r_c,
+                      reward_o=r_o, terminated=terminated, truncated=truncated, final_obs_c=obs_c, final_obs_o=obs_o,
+                      return_c=ret_c, return_o=ret_o, episode_length=length, success=success,
+                      final={"return_c": ret_c, "return_o": ret_o, "length": length, "success": success},
+                      steps=state.steps + 1, key=key,
+                      metrics={"distance": jnp.where(finite, dist, 0.0),
+                               "manipulability": jnp.where(finite, lam, 0.0),
+                               "field_active": finite & jnp.any(info["field_active"]),
+                               "obstacle_distance": jnp.where(finite, obstacle_dist, 0.0),
+                               "self_distance": jnp.where(finite, self_dist, 0.0), "self_collision": self_collision,
+                               "nan": ~finite, "nan_resets": state.metrics["nan_resets"] + (~finite).astype(jnp.int32)})
+        return after, k_reset
 
 
 def make_env(robot: Robot, env_cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int) -> Env:

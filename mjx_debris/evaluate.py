@@ -88,7 +88,7 @@ def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Arr
     def body(carry, t):
         state, active = carry
         action = act(agents, state.obs_c, state.obs_o, fold_in(k_noise, t))
-        new = jax.vmap(jax.vmap(env.step))(state, action)
+        new = jax.vmap(env.step_batch)(state, action)
         done = new.terminated | new.truncated
         m = new.metrics
         record = {"active": active, "done": done & active, "success": new.final["success"],

@@ -15,9 +15,11 @@ partitions everything in between and inserts the communication. In the compiled 
 read from the HLO): a minibatch gathered from B is a local masked gather plus an all-reduce of the minibatch,
 after which every device runs the same TD3 update on it (parameters stay replicated without a gradient
 all-reduce); one boolean all-reduce per iteration of MJX's vmapped constraint-solver loop (all devices iterate
-until every env has converged, as on one device); the epoch's statistics; and in task 2, once per epoch, an
-all-gather of the whole of B for `replay.rank_and_transfer`, which flattens B's (row, env) axes. On one device
-every layout is trivial: a train.py run writes the same metrics as with the unsharded jit.
+until every env has converged, as on one device); in each collection step, for `Env.step_batch`'s pools of
+fresh episodes, an all-gather of the finished-env mask, an all-reduce of each pool's keys (every device builds the
+whole pool and keeps its own rows) and a boolean one per iteration of its loop; the epoch's statistics; and in
+task 2, once per epoch, an all-gather of the whole of B for `replay.rank_and_transfer`, which flattens B's (row,
+env) axes. On one device every layout is trivial: a train.py run writes the same metrics as with the unsharded jit.
 """
 
 from __future__ import annotations

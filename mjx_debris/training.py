@@ -94,7 +94,7 @@ class Task:
             demo = jnp.clip(planned + noise, -1.0, 1.0)
             policy = jnp.where(c.epoch < cfg.train.warmup_epochs + cfg.train.task2_demo_epochs, demo, policy)
         action = jnp.where(c.epoch < cfg.train.warmup_epochs, random, policy)
-        s = jax.vmap(self.env.step)(c.env, action)
+        s = self.env.step_batch(c.env, action)
         transition = td3.Transition(
             obs_c=c.env.obs_c, obs_o=self._stored_obs_o(c.env.obs_o), action=action, reward_c=s.reward_c,
             reward_o=s.reward_o, next_obs_c=s.final_obs_c, next_obs_o=self._stored_obs_o(s.final_obs_o),

@@ -1,6 +1,7 @@
 """Environment of Sections IV-V: observation layout, reward terms (34)-(38), episode bookkeeping, task geometry.
 
-One compiled task-1 reset/step (batch 4) is shared by the module; the pure pieces are tested on hand cases.
+One compiled task-1 reset/step_batch (batch 4) is shared by the module, and one task-2 vmap(step); the pure pieces
+are tested on hand cases.
 """
 
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
@@ -25,7 +26,7 @@ BATCH = 4
 @pytest.fixture(scope="module")
 def env1(robot):
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=1)
-    return env, jax.jit(jax.vmap(env.reset)), jit_committed(jax.vmap(env.step))
+    return env, jax.jit(jax.vmap(env.reset)), jit_committed(env.step_batch)
 
 
 @pytest.fixture(scope="module")
@@ -310,6 +311,26 @@ def test_nan_instance_is_reset_and_isolated(env1, started):
             np.testing.assert_array_equal(np.asarray(a[1:]), np.asarray(b[1:]))
     np.testing.assert_array_equal(out.metrics["nan_resets"][1:], 0)
     np.testing.assert_array_equal(out.episode_length[1:], 1)
+
+
+def test_step_batch_builds_the_same_fresh_episode_in_one_pool_or_three(env1, started):
+    """Env.step_batch resets the finished envs in pools of ceil(BATCH / RESET_POOL_SHARE) = 1, one after another.
+    Env 0, reset after a NaN, starts the same episode whether it finished alone (one pool) or with envs 1 and 2
+    (three pools); env 3 steps the same in both."""
+    env, _, step = env1
+    assert -(-BATCH // E.RESET_POOL_SHARE) == 1
+    n = env.cfg.episode_steps
+    poisoned = started.replace(data=started.data.replace(qvel=started.data.qvel.at[0].set(jnp.nan)))
+    alone = step(poisoned, jnp.zeros((BATCH, 6)))
+    crowd = step(poisoned.replace(episode_length=jnp.array([0, n - 1, n - 1, 0], jnp.int32)), jnp.zeros((BATCH, 6)))
+    np.testing.assert_array_equal(alone.terminated | alone.truncated, [True, False, False, False])
+    np.testing.assert_array_equal(crowd.terminated | crowd.truncated, [True, True, True, False])
+    np.testing.assert_array_equal(alone.episode_length, [0, 1, 1, 1])
+    np.testing.assert_array_equal(crowd.episode_length, [0, 0, 0, 1])
+    for a, b in zip(jax.tree.leaves(alone), jax.tree.leaves(crowd)):
+        if jnp.issubdtype(a.dtype, jnp.number) or a.dtype == bool:
+            np.testing.assert_array_equal(np.asarray(a)[[0, 3]], np.asarray(b)[[0, 3]])
+    assert float(jnp.abs(crowd.obs_c[1] - alone.obs_c[1]).max()) > 1e-3  # env 1 started anew in the crowd only
 
 
 def test_straight_line_policy_reaches_the_moving_capture_point(env1, started):
