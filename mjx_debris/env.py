@@ -204,6 +204,11 @@ def euler(rot: jaxlie.SO3) -> jnp.ndarray:
     return jnp.stack([rpy.roll, rpy.pitch, rpy.yaw])
 
 
+def with_fresh(state: State, fresh: dict, combine) -> State:
+    """`state` with every field that `fresh` (Env._fresh) holds replaced leaf by leaf by combine(old, new)."""
+    return state.replace(**{name: jax.tree.map(combine, getattr(state, name), value) for name, value in fresh.items()})
+
+
 class Env:
     """Pure reset/step closures over a robot and static configs; use jax.jit(env.step_batch) (or
     jax.jit(jax.vmap(env.step)), which builds a fresh episode for every instance at every step)."""
@@ -319,9 +324,7 @@ class Env:
     def _restart(self, state: State, key: jax.Array) -> State:
         """`state` with a fresh episode from `key` where its last step ended the episode."""
         done = state.terminated | state.truncated
-        return state.replace(**{name: jax.tree.map(lambda new, old: jnp.where(done, new, old), value,
-                                                   getattr(state, name))
-                                for name, value in self._fresh(key).items()})
+        return with_fresh(state, self._fresh(key), lambda old, new: jnp.where(done, new, old))
 
     def _restart_finished(self, states: State, keys: jax.Array) -> State:
         """`_restart` of a batch, building fresh episodes only for the envs that finished: in pools of
@@ -334,8 +337,7 @@ class Env:
             s, waiting = carry
             (rows,) = jnp.nonzero(waiting, size=pool, fill_value=n)  # fill rows are out of range: dropped below
             fresh = jax.vmap(self._fresh)(keys[jnp.minimum(rows, n - 1)])
-            s = s.replace(**{name: jax.tree.map(lambda old, new: old.at[rows].set(new, mode="drop"),
-                                                getattr(s, name), value) for name, value in fresh.items()})
+            s = with_fresh(s, fresh, lambda old, new: old.at[rows].set(new, mode="drop"))
             return s, waiting.at[rows].set(False, mode="drop")
 
         return jax.lax.while_loop(lambda carry: jnp.any(carry[1]), next_pool,
