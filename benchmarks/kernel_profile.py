@@ -1,9 +1,10 @@
 """Which device ops one piece of the agent step spends its time in, by the Python source line each op came from.
 
 Usage: python -m benchmarks.kernel_profile [--batch 64] [--task 1|2] [--integrator rk4|euler] [--piece NAME] [--top 30]
-The piece (one of benchmarks.step_anatomy's, "control period" by default) is compiled, run once, then run `--calls`
-times under jax.profiler. The device time of every op of its XLA module (GPU kernels; on a CPU the thunks) is
-summed by the innermost mjx_debris line of the stack that the op's HLO metadata names (a fusion carries its
+The piece (one of benchmarks.step_anatomy's, "control period" by default, or one of benchmarks.learner_throughput's
+at minibatch `--batch`, `--updates` updates a call) is compiled, run once, then run `--calls` times under
+jax.profiler. The device time of every op of its XLA module (GPU kernels; on a CPU the thunks) is summed by the
+innermost mjx_debris (or benchmarks) line of the stack that the op's HLO metadata names (a fusion carries its
 root's; JAX records no frames inside MJX, so all of mjx.step is the line that calls it) and op kind. Prints the
 top lines, the totals per op kind, the ops per call and their summed time against the call's wall time (the
 difference: launch gaps and host work); last, one JSON line.
@@ -21,8 +22,8 @@ import time
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
+from benchmarks import learner_throughput, step_anatomy
 from benchmarks.common import device_name, device_turn
-from benchmarks.step_anatomy import build_pieces
 from mjx_debris import controller as C
 from mjx_debris import env as E
 from mjx_debris import model
@@ -73,7 +74,7 @@ def op_origins(hlo_text: str) -> dict[str, tuple[str, str]]:
                 else opcode.group(1) if opcode else "?")
         frame = re.search(r"stack_frame_id=(\d+)", rest)
         stack = stacks.get(int(frame.group(1)), []) if frame else []
-        ours = next((f for f in stack if f.startswith("mjx_debris/")), "?")
+        ours = next((f for f in stack if f.startswith(("mjx_debris/", "benchmarks/"))), "?")
         origins[name] = (ours, kind)
     return origins
 
@@ -100,13 +101,19 @@ def main():
     p.add_argument("--piece", default="control period")
     p.add_argument("--calls", type=int, default=3)
     p.add_argument("--top", type=int, default=30)
+    p.add_argument("--updates", type=int, default=50, help="updates per call of a learner piece")
     a = p.parse_args()
-    robot = model.load(model.ModelConfig(integrator=a.integrator))
-    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
-    pieces = build_pieces(robot, env, a.batch)
-    if a.piece not in pieces:
-        p.error(f"--piece {a.piece!r}: one of {', '.join(pieces)}")
-    fn, args = pieces[a.piece]
+    if a.piece in learner_throughput.PIECES:
+        fn, args = learner_throughput.build_pieces(a.task, a.batch, a.updates)[a.piece]
+        what = f"{a.updates} updates"
+    else:
+        robot = model.load(model.ModelConfig(integrator=a.integrator))
+        env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), a.task)
+        pieces = step_anatomy.build_pieces(robot, env, a.batch)
+        if a.piece not in pieces:
+            p.error(f"--piece {a.piece!r}: one of {', '.join([*pieces, *learner_throughput.PIECES])}")
+        fn, args = pieces[a.piece]
+        what = f"{a.integrator}, {env.substeps} substeps"
     compiled = fn.lower(*args).compile()
     hlo = compiled.as_text()
     module = re.search(r"HloModule\s+([\w.\-]+)", hlo).group(1)
@@ -132,7 +139,7 @@ def main():
     unmatched = sorted({op for op, _ in events if op not in origins})
     if unmatched:
         print(f"{len(unmatched)} op names not in the module's HLO, e.g. {', '.join(unmatched[:8])}")
-    print(f"{a.piece} ({device_name()}, batch {a.batch}, task {a.task}, {a.integrator}, {env.substeps} substeps): "
+    print(f"{a.piece} ({device_name()}, batch {a.batch}, task {a.task}, {what}): "
           f"{len(events) / a.calls:,.0f} ops per call, {total / 1e3:.2f} ms of op time in {wall_us / 1e3:.2f} ms wall")
     print(f"{'ms per call':>12} {'share':>6} {'ops':>6}  line, op kind")
     top = sorted(by_line.items(), key=lambda item: -item[1][0])[:a.top]

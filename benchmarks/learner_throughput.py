@@ -1,11 +1,14 @@
 """Learner throughput: TD3 gradient updates/s at the paper's network sizes against a bare MLP update.
 
 Usage: python -m benchmarks.learner_throughput --batch 256 1024 4096 8192 [--task 1|2] [--updates 50]
-For each minibatch size, in one run on one device: `td3.update` (task 1: actor + capture pair; task 2: actor +
-frozen capture pair + obstacle pair, s_o of the default env) in a lax.scan of `--updates` calls, and the
-ceiling: one forward + backward + Adam step of the same networks (actor, twin capture critics and, in task 2,
-twin obstacle critics) on a plain regression loss, same batch, same scan. Prints a line per batch as it is
-measured and, last, one JSON line.
+For each minibatch size, in one run on one device, `--updates` calls of `td3.update` (task 1: actor + capture pair;
+task 2: actor + frozen capture pair + obstacle pair, s_o of the default env) in a lax.scan, two ways:
+  blocks   as `training.Task.learn_step` runs them: blocks of policy_delay calls with a static actor phase
+           (critic-only calls, then one that also steps the actor and the targets); the td3.update rate
+  cond     one call per scan step, its actor phase a lax.cond on the step counter
+and the ceiling: one forward + backward + Adam step of the same networks (actor, twin capture critics and, in
+task 2, twin obstacle critics) on a plain regression loss, same batch, same scan. Prints a line per batch as it
+is measured and, last, one JSON line.
 """
 
 import argparse
@@ -34,11 +37,18 @@ def random_batch(key, n, obs_c_dim, obs_o_dim):
         discount=jnp.ones((n,)))
 
 
-def td3_loop(cfg, task, updates):
+def td3_loop(cfg, task, updates, blocks: bool):
+    """`updates` td3.update calls in a lax.scan: blocks of policy_delay calls with a static actor phase, or (not
+    blocks) one call per step with the lax.cond phase."""
+    per_step = cfg.policy_delay if blocks else 1
+
     def run(state, batch, key):
         def body(s, k):
-            return td3.update(s, batch, k, cfg, train_capture=task == 1, use_obstacle=task == 2)[0], None
-        return jax.lax.scan(body, state, jax.random.split(key, updates))[0]
+            for i, k_update in enumerate(jax.random.split(k, per_step)):
+                phase = {"update_actor": i == per_step - 1} if blocks else {}
+                s = td3.update(s, batch, k_update, cfg, train_capture=task == 1, use_obstacle=task == 2, **phase)[0]
+            return s, None
+        return jax.lax.scan(body, state, jax.random.split(key, updates // per_step))[0]
     return jax.jit(run)
 
 
@@ -76,6 +86,26 @@ def bare_loop(cfg, task, obs_c_dim, obs_o_dim, updates):
     return init, opt, jax.jit(run)
 
 
+PIECES = ("td3.update blocks", "td3.update cond", "bare update")
+
+
+def build_pieces(task: int, batch: int, updates: int) -> dict:
+    """{name: (jit(fn), args)} of PIECES: `updates` updates of each kind at minibatch `batch` (random data)."""
+    cfg = td3.TD3Config()
+    if updates % cfg.policy_delay:
+        raise SystemExit(f"--updates {updates}: must be a multiple of policy_delay = {cfg.policy_delay}")
+    obs_c_dim = E.OBS_C_SIZE
+    obs_o_dim = E.obs_o_size(E.EnvConfig()) if task == 2 else 0
+    key = jax.random.PRNGKey(0)
+    state = td3.init(key, cfg, obs_c_dim, obs_o_dim, ACTION_DIM, use_obstacle=task == 2)
+    init, opt, bare = bare_loop(cfg, task, obs_c_dim, obs_o_dim, updates)
+    params = init(key)
+    data = random_batch(key, batch, obs_c_dim, obs_o_dim)
+    return {"td3.update blocks": (td3_loop(cfg, task, updates, blocks=True), (state, data, key)),
+            "td3.update cond": (td3_loop(cfg, task, updates, blocks=False), (state, data, key)),
+            "bare update": (bare, ((params, opt.init(params)), data))}
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--batch", type=int, nargs="+", default=[256, 1024, 4096, 8192])
@@ -83,27 +113,18 @@ def main():
     p.add_argument("--updates", type=int, default=50, help="updates per timed call")
     a = p.parse_args()
     cfg = td3.TD3Config()
-    obs_c_dim = E.OBS_C_SIZE
-    obs_o_dim = E.obs_o_size(E.EnvConfig()) if a.task == 2 else 0
-    key = jax.random.PRNGKey(0)
-    state = td3.init(key, cfg, obs_c_dim, obs_o_dim, ACTION_DIM, use_obstacle=a.task == 2)
-    loop = td3_loop(cfg, a.task, a.updates)
-    init, opt, bare = bare_loop(cfg, a.task, obs_c_dim, obs_o_dim, a.updates)
-    params = init(key)
-    carry = (params, opt.init(params))
-    rows = []
     print(f"{device_name()}, task {a.task}, actor {cfg.actor_hidden}, capture {cfg.capture_hidden}, obstacle "
           f"{cfg.obstacle_hidden}, {a.updates} updates per call", flush=True)
-    batches = {n: random_batch(key, n, obs_c_dim, obs_o_dim) for n in a.batch}
-    compiled = compile_all({**{("td3", n): (loop, (state, b, key)) for n, b in batches.items()},
-                            **{("bare", n): (bare, (carry, b)) for n, b in batches.items()}})
+    pieces = {n: build_pieces(a.task, n, a.updates) for n in a.batch}
+    compiled = compile_all({(n, name): job for n, jobs in pieces.items() for name, job in jobs.items()})
+    rows = []
     with device_turn():
-        for n, batch in batches.items():
-            rate = a.updates / time_compiled(compiled["td3", n], state, batch, key)
-            ceiling = a.updates / time_compiled(compiled["bare", n], carry, batch)
-            rows.append({"batch": n, "updates_per_s": rate, "bare_updates_per_s": ceiling, "ratio": rate / ceiling})
-            print(f"batch {n:>6}: td3.update {rate:>9,.0f}/s  bare MLP update {ceiling:>9,.0f}/s  "
-                  f"ratio {rate / ceiling:.2f}", flush=True)
+        for n, jobs in pieces.items():
+            rate, cond, ceiling = (a.updates / time_compiled(compiled[n, name], *jobs[name][1]) for name in PIECES)
+            rows.append({"batch": n, "updates_per_s": rate, "cond_updates_per_s": cond, "bare_updates_per_s": ceiling,
+                         "ratio": rate / ceiling})
+            print(f"batch {n:>6}: td3.update {rate:>9,.0f}/s (with the lax.cond phase {cond:>9,.0f}/s)  "
+                  f"bare MLP update {ceiling:>9,.0f}/s  ratio {rate / ceiling:.2f}", flush=True)
     print(json.dumps({"device": device_name(), "task": a.task, "updates": a.updates, "results": rows}))
 
 
