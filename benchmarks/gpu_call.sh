@@ -23,17 +23,19 @@
 #   learner: the learner at minibatch 256-8192 against its bare-MLP ceiling (both forms of the actor phase), then the
 #            kernel profiles (command buffers off) of td3.update in both forms and of the bare update at 256 (a
 #            quarter of the limit each): how many kernels an update launches and where its device time goes
+#   epochkernels: the kernel profiles (command buffers off) of the default config's task-1 epoch, then of its task-2
+#            epoch (half the limit each): where one whole epoch's device time goes, by source file and line
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default and scaled also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset, learner or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset, learner, epochkernels or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -76,6 +78,10 @@ case $part in
                  --piece "$piece" --batch 256 --task 2 --top 25
              done
            } >"$out/learner.log" 2>&1 ;;
+  epochkernels) for task in 1 2; do
+                  XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 2)) python -m benchmarks.kernel_profile \
+                    --piece epoch --task $task --top 40 --calls 1
+                done >"$out/epochkernels.log" 2>&1 ;;
   epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3
            timeout $((limit / 3)) python -m benchmarks.learner_throughput --batch 256 --task 2
          } >"$out/epoch.log" 2>&1 ;;
