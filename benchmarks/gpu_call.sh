@@ -24,7 +24,8 @@
 #            kernel profiles (command buffers off) of td3.update in both forms and of the bare update at 256 (a
 #            quarter of the limit each): how many kernels an update launches and where its device time goes
 #   epochkernels: the kernel profiles (command buffers off) of the default config's task-1 epoch, then of its task-2
-#            epoch (half the limit each): where one whole epoch's device time goes, by source file and line
+#            epoch (half the limit each; one profiled call each, as two did not fit in 280 s): where one whole
+#            epoch's device time goes, by source file and line
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
 # Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|epoch [SECONDS]   (limit for the part: 520)

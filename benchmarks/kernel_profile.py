@@ -1,13 +1,15 @@
 """Which device ops one piece of the agent step spends its time in, by the Python source line each op came from.
 
-Usage: python -m benchmarks.kernel_profile [--batch 64] [--task 1|2] [--integrator rk4|euler] [--piece NAME] [--top 30]
-The piece (one of benchmarks.step_anatomy's, "control period" by default; one of benchmarks.learner_throughput's
-at minibatch `--batch`, `--updates` updates a call; or "epoch": the donating epoch function of `python train.py`'s
-default config for task `--task`, each call from the carry the last one returned) is compiled, run once, then run
-`--calls` times under jax.profiler. The device time of every op of its XLA module (GPU kernels; on a CPU the thunks) is summed by the
-innermost mjx_debris (or benchmarks) line of the stack that the op's HLO metadata names (a fusion carries its
-root's; JAX records no frames inside MJX, so all of mjx.step is the line that calls it) and op kind. Prints the
-top lines, the totals per source file and per op kind, the ops per call and their summed time against the call's wall time (the
+Usage: python -m benchmarks.kernel_profile [--batch 64] [--task 1|2] [--integrator rk4|euler] [--piece NAME]
+       [--updates 50] [--calls 3] [--top 30]
+The piece (one of benchmarks.step_anatomy's at batch `--batch`, "control period" by default; one of
+benchmarks.learner_throughput's at minibatch `--batch`, `--updates` updates a call; or "epoch": the donating epoch
+function of `python train.py`'s default config for task `--task`, each call from the carry the last one returned,
+`--batch` and `--integrator` unused) is compiled, run once, then run `--calls` times under jax.profiler. The device
+time of every op of its XLA module (GPU kernels; on a CPU the thunks) is summed by the innermost mjx_debris (or
+benchmarks) line of the stack that the op's HLO metadata names (a fusion carries its root's; JAX records no frames
+inside MJX, so all of mjx.step is the line that calls it) and op kind. Prints its progress, the top lines, the
+totals per source file and per op kind, the ops per call and their summed time against the call's wall time (the
 difference: launch gaps and host work); last, one JSON line.
 """
 
@@ -181,9 +183,9 @@ def main():
     print(f"{'ms per call':>12} {'share':>6}  op kind")
     for kind, us in sorted(by_kind.items(), key=lambda item: -item[1]):
         print(f"{us / 1e3:>12.3f} {us / total:>6.1%}  {kind}")
-    print(json.dumps({"device": device_name(), "batch": a.batch, "task": a.task, "integrator": a.integrator,
-                      "piece": a.piece, "ops_per_call": len(events) / a.calls, "op_ms": total / 1e3,
-                      "wall_ms": wall_us / 1e3, "by_kind_ms": {k: v / 1e3 for k, v in by_kind.items()},
+    print(json.dumps({"device": device_name(), "task": a.task, "piece": a.piece, "what": what,
+                      "ops_per_call": len(events) / a.calls, "op_ms": total / 1e3, "wall_ms": wall_us / 1e3,
+                      "by_kind_ms": {k: v / 1e3 for k, v in by_kind.items()},
                       "by_file_ms": {k: v / 1e3 for k, v in by_file.items()},
                       "top": [{"line": line, "kind": k, "ms": us / 1e3, "ops": n / a.calls}
                               for (line, k), (us, n) in top]}))
