@@ -4,6 +4,7 @@ Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour
        [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
        [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
+       [--episode-steps N]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
@@ -115,9 +116,12 @@ def main():
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
     p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
+    p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
+    if a.episode_steps is not None:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, episode_steps=a.episode_steps))
     geometry = {"line_blocked": False} if a.box_beside_line else {}
     geometry |= {"box_beyond_ee": True} if a.box_beyond_ee else {}
     for name in GEOMETRY_FLAGS:
@@ -142,6 +146,7 @@ def main():
     success, collided = success.astype(bool), collided.astype(bool)
     outcomes = {"success": success, "collision": collided, "timeout": ~success & ~collided}
     result = {"device": device_name(), "task": a.task, "policy": a.policy, "envs": a.envs, "gain": a.gain,
+              "episode_steps": cfg.env.episode_steps,
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked", "box_beyond_ee")},
               **{name: getattr(a, name) if a.policy == "detour" else None for name in DETOUR_FLAGS},
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
