@@ -26,6 +26,14 @@ from mjx_debris import config as config_lib
 from mjx_debris import model, training
 
 
+def fresh_carry(task: training.Task) -> training.Carry:
+    """The seeds' carry at the start of `task` (task 2's agents from a fresh task-1 carry): what a profile starts from."""
+    agents = None
+    if task.task == 2:
+        agents = training.init_seeds(training.Task(task.cfg, task.robot, 1), jax.random.PRNGKey(1)).agent
+    return training.init_seeds(task, jax.random.PRNGKey(0), agents)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
@@ -45,10 +53,7 @@ def main():
     task = training.Task(cfg, robot, a.task)
     k_steps, g_updates = cfg.train.steps_per_epoch, cfg.train.updates_per_epoch
     seeds, envs = cfg.train.seeds, cfg.train.num_envs
-    agents = None
-    if a.task == 2:
-        agents = training.init_seeds(training.Task(cfg, robot, 1), jax.random.PRNGKey(1)).agent
-    carry = training.init_seeds(task, jax.random.PRNGKey(0), agents)
+    carry = fresh_carry(task)
     head = (f"{device_name()}, preset {a.preset}, task {a.task}, {seeds} seeds x {envs} envs, K={k_steps}, "
             f"G={g_updates}, batch {cfg.train.batch_size}, {cfg.model.integrator}")
     print(head, flush=True)

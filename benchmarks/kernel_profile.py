@@ -25,7 +25,7 @@ import time
 import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
-from benchmarks import learner_throughput, step_anatomy
+from benchmarks import epoch_profile, learner_throughput, step_anatomy
 from benchmarks.common import device_name, device_turn
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
@@ -99,14 +99,13 @@ def op_events(trace_dir: str, module: str) -> list[tuple[str, float]]:
 
 def epoch_piece(task_id: int):
     """The donating epoch function of the default config (`config.PRESETS["paper"]`) for task_id, and the fresh carry
-    of its seeds (task 2's agents from a fresh task-1 carry)."""
+    of its seeds (`epoch_profile.fresh_carry`)."""
     cfg = config_lib.PRESETS["paper"]
     robot = model.load(cfg.model)
     task = training.Task(cfg, robot, task_id)
-    agents = training.init_seeds(training.Task(cfg, robot, 1), jax.random.PRNGKey(1)).agent if task_id == 2 else None
     what = (f"default config, {cfg.train.seeds} seeds x {cfg.train.num_envs} envs, K={cfg.train.steps_per_epoch}, "
             f"G={cfg.train.updates_per_epoch}, {cfg.model.integrator}")
-    return task.epoch_fn, (training.init_seeds(task, jax.random.PRNGKey(0), agents),), what
+    return task.epoch_fn, (epoch_profile.fresh_carry(task),), what
 
 
 def main():
