@@ -4,14 +4,15 @@ Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour
        [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
        [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
-       [--episode-steps N]
+       [--episode-steps N] [--by-reach]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
   blocks the straight path.
 - detour (task 2): it steers the ee only and the controller places the links, so its success rate is a lower
   bound on what the task geometry allows, not an upper one.
 Prints the first episode of each env: success and collision rates, episode lengths, the closest approach to the
-capture point; last, one JSON line.
+capture point (with --by-reach, task 2: also the outcomes in quarters of the scenes by the capture point's distance
+from the shoulder, the centre of the reach ball); last, one JSON line.
 """
 
 import argparse
@@ -117,6 +118,8 @@ def main():
     p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
     p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
+    p.add_argument("--by-reach", action="store_true",
+                   help="task 2: the outcomes by quarters of the capture point's distance from the shoulder")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     cfg = config_lib.PRESETS[a.preset]
@@ -162,6 +165,18 @@ def main():
           f"median closest approach {result['median_closest_m']:.3f} m")
     if a.task == 2:
         print(f"  collisions by the link nearest the box, P_1 -> P_2 first: {result['collisions_by_link']}")
+    if a.by_reach and a.task == 2:
+        points = np.asarray(jax.jit(jax.vmap(env.reset))(keys).task.capture_pos)  # the scenes first_episodes ran
+        reach = np.linalg.norm(points - np.asarray(env.shoulder), axis=1)
+        edges = np.percentile(reach, [0, 25, 50, 75, 100])
+        result["by_reach"] = []
+        for low, high in zip(edges[:-1], edges[1:]):
+            m = (reach >= low) & (reach <= high)
+            row = {"low_m": float(low), "high_m": float(high), "episodes": int(m.sum()),
+                   **{name: float(o[m].mean()) for name, o in outcomes.items()}}
+            result["by_reach"].append(row)
+            print(f"  point {low:.3f}-{high:.3f} m from the shoulder ({row['episodes']} episodes): success "
+                  f"{row['success']:.2f}, debris collision {row['collision']:.2f}, timeout {row['timeout']:.2f}")
     for name, r in result["discounted_returns"].items():
         print(f"  {name} ({r['episodes']} episodes): mean discounted return r_c {r['return_c']:.1f}, "
               f"r_o {r['return_o']:.2f}")
