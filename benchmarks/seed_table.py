@@ -1,9 +1,11 @@
 """Per-seed tables of a run's metrics.csv: the learning numbers of benchmarks/RESULTS.md's end-to-end runs.
 
 Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
+       python -m benchmarks.seed_table METRICS_CSV --task 2 --window 25
 
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
-synchronous episodes do), one table per key with a column per seed, then `run.time_to_solve` of the task as JSON
+synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
+N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch); then `run.time_to_solve` of the task as JSON
 (the first epoch whose last 10 epochs' episodes reached the bars, per seed). Reads metrics.csv (one row per epoch and
 seed, written by train.py); nothing is run, so no ceiling applies.
 """
@@ -33,12 +35,27 @@ def history_from_csv(path: str) -> list[dict]:
     return list(epochs.values())
 
 
+def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
+    """(first epoch, last epoch, episodes per seed, key's episode-weighted mean per seed) of each `window` epochs."""
+    out = []
+    epochs = sorted(rows)
+    for i in range(0, len(epochs), window):
+        chunk = [rows[e] for e in epochs[i:i + window]]
+        n = np.array([h["episodes"] for h in chunk], float)
+        v = np.nan_to_num(np.array([h[key] for h in chunk], float)) * n
+        total = n.sum(0)
+        out.append((epochs[i], epochs[i:i + window][-1], total,
+                    np.divide(v.sum(0), total, out=np.full(total.shape, np.nan), where=total > 0)))
+    return out
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("metrics_csv")
     p.add_argument("--task", type=int, default=1, choices=(1, 2))
     p.add_argument("--epochs", type=int, nargs="+")
     p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
+    p.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
     a = p.parse_args()
     history = history_from_csv(a.metrics_csv)
     rows = {h["epoch"]: h for h in history if h["task"] == a.task}
@@ -49,6 +66,17 @@ def main():
     if missing:
         raise SystemExit(f"seed_table: task {a.task} has no epoch {missing[0]} (it has 1-{max(rows)})")
     seeds = len(next(iter(rows.values()))["episodes"])
+    if a.window:
+        for key in a.keys:
+            print(f"\n{key}, task {a.task}, per {a.window} epochs (episodes)\n| epochs | wall s at the end | "
+                  + " | ".join(f"seed {s}" for s in range(seeds)) + " | all seeds |")
+            print("|---|---|" + "---|" * (seeds + 1))
+            for first, last, n, v in windowed(rows, key, a.window):
+                pooled = np.nansum(v * n) / n.sum() if n.sum() else float("nan")
+                print(f"| {first}-{last} | {rows[last]['wall_seconds']:.1f} | "
+                      + " | ".join(f"{x:.3f} ({m:.0f})" for x, m in zip(v, n)) + f" | {pooled:.3f} |")
+        print(json.dumps({"task": a.task, **run.time_to_solve(history, a.task)}))
+        return
     for key in a.keys:
         print(f"\n{key}, task {a.task}\n| epoch | wall s | " + " | ".join(f"seed {s}" for s in range(seeds)) + " |")
         print("|---|---|" + "---|" * seeds)

@@ -99,6 +99,20 @@ def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
     assert all(h["success_rate"][0] == 0.75 and np.isnan(h["success_rate"][1]) for h in back)
 
 
+def test_seed_table_windows_weight_each_epoch_by_its_episodes():
+    """--window: 3 of 4 episodes and 0 of 1 pool to 3 of 5, an epoch without episodes adds nothing, a window
+    without any is NaN."""
+    from benchmarks.seed_table import windowed
+
+    nan = float("nan")
+    rows = {1: {"episodes": [4, 0], "success_rate": [0.75, nan]}, 2: {"episodes": [1, 0], "success_rate": [0.0, nan]},
+            3: {"episodes": [0, 2], "success_rate": [nan, 0.5]}}
+    (f1, l1, n1, v1), (f2, l2, n2, v2) = windowed(rows, "success_rate", 2)
+    assert (f1, l1, f2, l2) == (1, 2, 3, 3)
+    assert list(n1) == [5, 0] and v1[0] == pytest.approx(0.6) and np.isnan(v1[1])
+    assert list(n2) == [0, 2] and np.isnan(v2[0]) and v2[1] == pytest.approx(0.5)
+
+
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
     from mjx_debris.run import final_rate
     # Task 1's synchronous episodes end every 10th epoch: the last 10 epochs (50-59) hold one such epoch.
