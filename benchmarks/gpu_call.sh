@@ -27,7 +27,7 @@
 #            epoch (half the limit each; one profiled call each, as two did not fit in 280 s): where one whole
 #            epoch's device time goes, by source file and line
 #   guided:  `python train.py` with the CPU analog's task-2 recipe (40 demo epochs of the detour, its labels on every
-#            row at BETA 2, k_o4 = 100, 4,000 task-2 episodes: 156 epochs), then eval.py on its last checkpoint
+#            row at BETA 2, k_o4 = 100, 4,000 task-2 episodes: 157 epochs), then eval.py on its last checkpoint
 #            without and with the shield (128 episodes a seed; the time left, halved): what the recipe reaches at scale
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
