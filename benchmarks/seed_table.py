@@ -5,9 +5,9 @@ Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30
 
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
-N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch); then `run.time_to_solve` of the task as JSON
-(the first epoch whose last 10 epochs' episodes reached the bars, per seed). Reads metrics.csv (one row per epoch and
-seed, written by train.py); nothing is run, so no ceiling applies.
+N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch); then
+`run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs' episodes reached the bars, per seed).
+Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
 """
 
 import argparse
@@ -40,11 +40,11 @@ def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, in
     out = []
     epochs = sorted(rows)
     for i in range(0, len(epochs), window):
-        chunk = [rows[e] for e in epochs[i:i + window]]
-        n = np.array([h["episodes"] for h in chunk], float)
-        v = np.nan_to_num(np.array([h[key] for h in chunk], float)) * n
+        chunk = epochs[i:i + window]
+        n = np.array([rows[e]["episodes"] for e in chunk], float)
+        v = np.nan_to_num(np.array([rows[e][key] for e in chunk], float)) * n
         total = n.sum(0)
-        out.append((epochs[i], epochs[i:i + window][-1], total,
+        out.append((chunk[0], chunk[-1], total,
                     np.divide(v.sum(0), total, out=np.full(total.shape, np.nan), where=total > 0)))
     return out
 
@@ -57,6 +57,8 @@ def main():
     p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
     p.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
     a = p.parse_args()
+    if a.window is not None and a.window < 1:
+        raise SystemExit(f"seed_table: --window {a.window}: must be at least 1 epoch")
     history = history_from_csv(a.metrics_csv)
     rows = {h["epoch"]: h for h in history if h["task"] == a.task}
     if not rows:
