@@ -35,17 +35,19 @@ def history_from_csv(path: str) -> list[dict]:
     return list(epochs.values())
 
 
-def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, int, np.ndarray, np.ndarray]]:
-    """(first epoch, last epoch, episodes per seed, key's episode-weighted mean per seed) of each `window` epochs."""
+def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
+    """(first epoch, last epoch, episodes per seed, `run.episode_rate` of key per seed (NaN where none ended), the
+    same over all seeds) of each `window` epochs in turn."""
     out = []
     epochs = sorted(rows)
     for i in range(0, len(epochs), window):
-        chunk = epochs[i:i + window]
-        n = np.array([rows[e]["episodes"] for e in chunk], float)
-        v = np.nan_to_num(np.array([rows[e][key] for e in chunk], float)) * n
-        total = n.sum(0)
-        out.append((chunk[0], chunk[-1], total,
-                    np.divide(v.sum(0), total, out=np.full(total.shape, np.nan), where=total > 0)))
+        span = epochs[i:i + window]
+        chunk = [rows[e] for e in span]
+        seeds = len(chunk[0]["episodes"])
+        rates = [run.episode_rate(chunk, key, seed) for seed in range(seeds)] + [run.episode_rate(chunk, key)]
+        rates = [np.nan if r is None else r for r in rates]
+        out.append((span[0], span[-1], np.array([h["episodes"] for h in chunk], float).sum(0), np.array(rates[:-1]),
+                    rates[-1]))
     return out
 
 
@@ -68,20 +70,16 @@ def main():
     if missing:
         raise SystemExit(f"seed_table: task {a.task} has no epoch {missing[0]} (it has 1-{max(rows)})")
     seeds = len(next(iter(rows.values()))["episodes"])
-    if a.window:
-        for key in a.keys:
-            print(f"\n{key}, task {a.task}, per {a.window} epochs (episodes)\n| epochs | wall s at the end | "
-                  + " | ".join(f"seed {s}" for s in range(seeds)) + " | all seeds |")
-            print("|---|---|" + "---|" * (seeds + 1))
-            for first, last, n, v in windowed(rows, key, a.window):
-                pooled = np.nansum(v * n) / n.sum() if n.sum() else float("nan")
+    columns = " | ".join(f"seed {s}" for s in range(seeds))
+    for key in a.keys:
+        if a.window:
+            print(f"\n{key}, task {a.task}, per {a.window} epochs (episodes)\n| epochs | wall s at the end | {columns} "
+                  f"| all seeds |\n|---|---|" + "---|" * (seeds + 1))
+            for first, last, n, v, pooled in windowed(rows, key, a.window):
                 print(f"| {first}-{last} | {rows[last]['wall_seconds']:.1f} | "
                       + " | ".join(f"{x:.3f} ({m:.0f})" for x, m in zip(v, n)) + f" | {pooled:.3f} |")
-        print(json.dumps({"task": a.task, **run.time_to_solve(history, a.task)}))
-        return
-    for key in a.keys:
-        print(f"\n{key}, task {a.task}\n| epoch | wall s | " + " | ".join(f"seed {s}" for s in range(seeds)) + " |")
-        print("|---|---|" + "---|" * seeds)
+            continue
+        print(f"\n{key}, task {a.task}\n| epoch | wall s | {columns} |\n|---|---|" + "---|" * seeds)
         for e in chosen:
             values = np.asarray(rows[e][key], float)
             print(f"| {e} | {rows[e]['wall_seconds']:.1f} | " + " | ".join(f"{v:.2f}" for v in values) + " |")

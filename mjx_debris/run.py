@@ -149,7 +149,7 @@ def figures(out: pathlib.Path, cfg: Config, history: list[dict], solved: dict[in
     return [p for p in made if p is not None]
 
 
-def _episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -> float | None:
+def episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -> float | None:
     """Episode-weighted `key` over the episodes that ended in `rows` (of one seed, or all); None where none did."""
     if not rows:
         return None
@@ -161,7 +161,7 @@ def _episode_rate(rows: list[dict], key: str, seed: int | slice = slice(None)) -
 def final_rate(history: list[dict], task: int, key: str, window: int = RATE_WINDOW) -> float | None:
     """Episode-weighted `key` over the episodes that ended in the last `window` epochs of `task`, all seeds together
     (task 1's episodes all end in the same epoch, once every episode_steps / steps_per_epoch epochs)."""
-    return _episode_rate([h for h in history if h["task"] == task][-window:], key)
+    return episode_rate([h for h in history if h["task"] == task][-window:], key)
 
 
 def window_rates(history: list[dict], task: int, key: str,
@@ -173,7 +173,7 @@ def window_rates(history: list[dict], task: int, key: str,
     rates = np.full((max(len(rows) - window + 1, 0), seeds), np.nan)
     for i in range(window - 1, len(rows)):
         for seed in range(seeds):
-            rate = _episode_rate(rows[i + 1 - window:i + 1], key, seed)
+            rate = episode_rate(rows[i + 1 - window:i + 1], key, seed)
             rates[i + 1 - window, seed] = np.nan if rate is None else rate
     return rows[window - 1:], rates
 

@@ -107,10 +107,10 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     nan = float("nan")
     rows = {1: {"episodes": [4, 0], "success_rate": [0.75, nan]}, 2: {"episodes": [1, 0], "success_rate": [0.0, nan]},
             3: {"episodes": [0, 2], "success_rate": [nan, 0.5]}}
-    (f1, l1, n1, v1), (f2, l2, n2, v2) = windowed(rows, "success_rate", 2)
+    (f1, l1, n1, v1, all1), (f2, l2, n2, v2, all2) = windowed(rows, "success_rate", 2)
     assert (f1, l1, f2, l2) == (1, 2, 3, 3)
-    assert list(n1) == [5, 0] and v1[0] == pytest.approx(0.6) and np.isnan(v1[1])
-    assert list(n2) == [0, 2] and np.isnan(v2[0]) and v2[1] == pytest.approx(0.5)
+    assert list(n1) == [5, 0] and v1[0] == pytest.approx(0.6) and np.isnan(v1[1]) and all1 == pytest.approx(0.6)
+    assert list(n2) == [0, 2] and np.isnan(v2[0]) and v2[1] == pytest.approx(0.5) and all2 == pytest.approx(0.5)
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
