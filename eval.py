@@ -21,6 +21,11 @@ import sys
 import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 
 
+def default_report(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
+    """RUN_DIR/eval_SCENARIO.json, eval_SCENARIO_shield.json for a shielded policy, so the two do not overwrite."""
+    return run_dir / f"eval_{report['scenario']}{'_shield' if report['shield'] else ''}.json"
+
+
 def table(report: dict) -> str:
     keys = [k for k in report["overall"] if k != "episodes"]
     rows = [("seed " + str(i), p) for i, p in enumerate(report["per_seed"])] + [("overall", report["overall"])]
@@ -56,7 +61,8 @@ def main(argv=None):
     p.add_argument("--shield", action="store_true",
                    help="task 2: every action through planner.shield, the planner's barrier on the box (env.shield; "
                         "on where the checkpoint's config has it)")
-    p.add_argument("--report", type=pathlib.Path, help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json)")
+    p.add_argument("--report", type=pathlib.Path,
+                   help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json; eval_SCENARIO_shield.json shielded)")
     p.add_argument("--video", type=pathlib.Path, help="render evaluated episodes of seed 0 to this MP4")
     p.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video shows (default 1)")
     a = p.parse_args(argv)
@@ -79,7 +85,7 @@ def main(argv=None):
         os._exit(2)  # after a failed restore, orbax's worker threads print tracebacks during a normal shutdown
     print(table(report))
     run_dir = a.checkpoint.parent if a.checkpoint.name == "checkpoints" else a.checkpoint
-    out = a.report or run_dir / f"eval_{a.scenario}.json"
+    out = a.report or default_report(run_dir, report)
     out.write_text(json.dumps(report, indent=2))
     print(f"report: {out}")
     if "video" in report:

@@ -26,20 +26,23 @@
 #   epochkernels: the kernel profiles (command buffers off) of the default config's task-1 epoch, then of its task-2
 #            epoch (half the limit each; one profiled call each, as two did not fit in 280 s): where one whole
 #            epoch's device time goes, by source file and line
-#   guided:  `python train.py` with the CPU analog's task-2 recipe (40 demo epochs of the detour, its labels on every
-#            row at BETA 2, k_o4 = 100, 4,000 task-2 episodes: 157 epochs), then eval.py on its last checkpoint
-#            without and with the shield (128 episodes a seed; the time left, halved): what the recipe reaches at scale
+#   guided:  `python train.py --preset guided`, the CPU analog's task-2 recipe (40 demo epochs of the detour, its
+#            labels on every row at BETA 2, k_o4 = 100, 4,000 task-2 episodes: 157 epochs): what it reaches at scale
+#            (about 400 s on an H200 from a cold cache, so eval.py does not fit in the same call)
+#   guided-eval: eval.py on the guided run's last checkpoint, without and with the shield (128 episodes a seed,
+#            half the limit each; 140-160 s each on an H200): the next call on the machine that ran `guided`
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|epoch [SECONDS]   (limit for the part: 520)
-# The part's log (for default, seed1, scaled and guided also the run's metrics.csv and summary.json, as PART_FILE) comes back in $OUT;
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]   (limit for the part: 520)
+# The part's log (for default, seed1, scaled and guided also the run's metrics.csv, summary.json, time_to_solve.png and
+# task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset, learner, epochkernels, guided or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset, learner, epochkernels, guided, guided-eval or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -86,15 +89,12 @@ case $part in
                   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 2)) python -m benchmarks.kernel_profile \
                     --piece epoch --task $task --top 40 --calls 1
                 done >"$out/epochkernels.log" 2>&1 ;;
-  guided) { timeout $((limit - 130)) python train.py --train.task2-demo-epochs 40 --td3.imitation-weight 2 \
-             --td3.imitate-planner --env.k-o4 100 --train.task2-episodes 4000 --out /tmp/guided --force
-           share=2
-           for shield in "" --shield; do
-             echo "== eval.py /tmp/guided --episodes 128 $shield"
-             timeout $(((limit - SECONDS) / share)) python eval.py /tmp/guided --episodes 128 $shield
-             share=1
-           done
-         } >"$out/guided.log" 2>&1 ;;
+  guided) timeout "$limit" python train.py --preset guided --out /tmp/guided --force >"$out/guided.log" 2>&1 ;;
+  guided-eval) [ -d /tmp/guided/checkpoints ] || { echo "guided-eval: no /tmp/guided here (run the guided part first, on this machine)"; exit 2; }
+               for shield in "" --shield; do
+                 echo "== eval.py /tmp/guided --episodes 128 $shield"
+                 timeout $((limit / 2)) python eval.py /tmp/guided --episodes 128 $shield
+               done >"$out/guided-eval.log" 2>&1 ;;
   epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3
            timeout $((limit / 3)) python -m benchmarks.learner_throughput --batch 256 --task 2
          } >"$out/epoch.log" 2>&1 ;;
@@ -115,6 +115,8 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided) for f in metrics.csv summary.json; do cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null; done ;;
+  default|seed1|scaled|guided) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+                                 cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
+                               done ;;
 esac
 grep -h -v -i -E 'warp|^[WIE][0-9]{4}|slow_operation|^\*+$|Very slow|^$' "$out/$part.log" | tail -40

@@ -2,21 +2,25 @@
 
 Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
        python -m benchmarks.seed_table METRICS_CSV --task 2 --window 25
+       python -m benchmarks.seed_table METRICS_CSV --figures DIR
 
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
 N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch); then
 `run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs' episodes reached the bars, per seed).
+With --figures DIR also train.py's PNGs of the run (`run.figures`), drawn from metrics.csv alone: for a run of
+which only metrics.csv came back from a device (E_p from the config.json beside it, else the default config's).
 Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
 """
 
 import argparse
 import csv
 import json
+import pathlib
 
 import numpy as np
 
-from mjx_debris import run
+from mjx_debris import config, run
 
 PER_SEED = ("episodes", "success_rate", "collision_rate", "return_c", "action_at_bound", "distance", "capture_q")
 
@@ -51,14 +55,15 @@ def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, in
     return out
 
 
-def main():
+def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("metrics_csv")
     p.add_argument("--task", type=int, default=1, choices=(1, 2))
     p.add_argument("--epochs", type=int, nargs="+")
     p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
     p.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
-    a = p.parse_args()
+    p.add_argument("--figures", type=pathlib.Path, help="also draw train.py's PNGs of the run into this folder")
+    a = p.parse_args(argv)
     if a.window is not None and a.window < 1:
         raise SystemExit(f"seed_table: --window {a.window}: must be at least 1 epoch")
     history = history_from_csv(a.metrics_csv)
@@ -84,6 +89,12 @@ def main():
             values = np.asarray(rows[e][key], float)
             print(f"| {e} | {rows[e]['wall_seconds']:.1f} | " + " | ".join(f"{v:.2f}" for v in values) + " |")
     print(json.dumps({"task": a.task, **run.time_to_solve(history, a.task)}))
+    if a.figures:
+        saved = pathlib.Path(a.metrics_csv).with_name("config.json")
+        cfg = config.from_dict(config.Config, json.loads(saved.read_text())) if saved.exists() else config.Config()
+        a.figures.mkdir(parents=True, exist_ok=True)
+        for path in run.figures(a.figures, cfg, history, {t: run.time_to_solve(history, t) for t in (1, 2)}):
+            print(f"figure: {path}")
 
 
 if __name__ == "__main__":

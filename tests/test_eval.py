@@ -5,6 +5,7 @@ can be made, and what each evaluation scenario changes in the configs, the loade
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 
 import dataclasses
+import importlib.util
 import os
 import pathlib
 import subprocess
@@ -174,6 +175,15 @@ def test_more_video_episodes_than_episodes_fail_before_loading(tmp_path):
 def test_negative_noise_fails_before_loading(tmp_path):
     with pytest.raises(evaluate.EvalError, match="--noise -1.0: must be >= 0"):
         evaluate.evaluate(tmp_path / "missing_run", 2, None, 0, "train", noise=-1.0)
+
+
+def test_a_shielded_report_does_not_overwrite_the_plain_one(tmp_path):
+    spec = importlib.util.spec_from_file_location("eval_script", ROOT / "eval.py")
+    eval_script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(eval_script)
+    names = {eval_script.default_report(tmp_path, {"scenario": "far_targets", "shield": shield}).name
+             for shield in (False, True)}
+    assert names == {"eval_far_targets.json", "eval_far_targets_shield.json"}
 
 
 def changed_fields(a, b, prefix="") -> set[str]:

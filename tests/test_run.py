@@ -99,6 +99,22 @@ def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
     assert all(h["success_rate"][0] == 0.75 and np.isnan(h["success_rate"][1]) for h in back)
 
 
+def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
+    from benchmarks import seed_table
+    from mjx_debris import run as run_lib
+
+    logger = run_lib.Logger(tmp_path, [])
+    for t, epochs in ((1, 12), (2, 12)):
+        for e in range(1, epochs + 1):
+            logger.log({"task": t, "epoch": e, "env_steps": 40 * e, "wall_seconds": 2.0 * e + 30 * (t - 1),
+                        "episodes": [4, 4], "success_rate": [0.5, 1.0], "collision_rate": [0.25, 0.0],
+                        "return_c": [-3.0, 2.0]})
+    seed_table.main([str(tmp_path / "metrics.csv"), "--keys", "success_rate", "--figures", str(tmp_path / "figures")])
+    names = {"task1_capture_reward.png", "task2_capture_reward.png", "task2_success.png", "time_to_solve.png"}
+    assert {p.name for p in (tmp_path / "figures").iterdir()} == names
+    assert all((tmp_path / "figures" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+
+
 def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     """--window: 3 of 4 episodes and 0 of 1 pool to 3 of 5, an epoch without episodes adds nothing, a window
     without any is NaN."""

@@ -96,6 +96,13 @@ def test_presets_are_valid_and_default_is_the_paper():
     assert paper.td3.obstacle_hidden == (600, 600) and paper.train.seeds == 4
 
 
+def test_flags_change_a_preset_field_and_keep_the_rest():
+    cfg, _ = train_script.parse(["--preset", "guided", "--env.k-o4", "50", "--seeds", "2"])
+    assert (cfg.env.k_o4, cfg.train.seeds) == (50.0, 2)
+    assert cfg.td3.imitate_planner and cfg.train.task2_demo_epochs == config.GUIDED.train.task2_demo_epochs > 0
+    assert cfg.td3.actor_hidden == config.PRESETS["paper"].td3.actor_hidden
+
+
 def test_config_round_trips_through_json():
     from mjx_debris.checkpoint import config_to_json
     assert config.from_dict(config.Config, config_to_json(config.SMOKE)) == config.SMOKE
