@@ -1,9 +1,11 @@
 """How long the training epochs take to trace, lower and compile, one task after the other or both at once.
 
-Usage: python -m benchmarks.compile_time [--preset paper] [--parallel] [--tasks 1 2] [--epochs 0] [--num-envs N]
-       [--updates-per-epoch G]
+Usage: python -m benchmarks.compile_time [--preset paper] [--parallel] [--tasks 1 2] [--init] [--epochs 0]
+       [--num-envs N] [--updates-per-epoch G]
 Traces and lowers each task's epoch function for the default carry shapes (no data is built: the carry is
 abstract), then compiles it; with --parallel the compiles run in one thread per task, as `run.train` does.
+With --init, also each task's init (`task.init_fn`: the envs' first episodes, the buffers, task 2's critics),
+which `run.train` compiles on the main thread when the task starts: task 2's lies between the two tasks.
 With --epochs N, then runs N epochs of each compiled task (after one warm-up epoch) and reports the median,
 so that compile flags can be judged by what they cost at run time too.
 Prints a line per step and, last, one JSON line. XLA_FLAGS set in the environment apply (e.g. autotuning).
@@ -30,6 +32,7 @@ def main():
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--tasks", type=int, nargs="+", default=[1, 2], choices=(1, 2))
     p.add_argument("--parallel", action="store_true")
+    p.add_argument("--init", action="store_true", help="also trace, lower and compile each task's init")
     p.add_argument("--epochs", type=int, default=0)
     p.add_argument("--num-envs", type=int)
     p.add_argument("--updates-per-epoch", type=int)
@@ -67,6 +70,14 @@ def main():
             compile_one(t)
     result["compile_wall_s"] = time.perf_counter() - t0
     print(f"all compiles: {result['compile_wall_s']:.1f} s wall ({device_name()})", flush=True)
+    for t in a.tasks if a.init else ():
+        t0 = time.perf_counter()
+        init = tasks[t].init_fn.lower(*training.abstract_init_inputs(tasks[t]))
+        t1 = time.perf_counter()
+        init.compile()
+        result[f"task{t}_init_lower_s"], result[f"task{t}_init_compile_s"] = t1 - t0, time.perf_counter() - t1
+        print(f"task {t} init: traced and lowered in {t1 - t0:.1f} s, compiled in "
+              f"{result[f'task{t}_init_compile_s']:.1f} s", flush=True)
     agents = None
     for t in a.tasks if a.epochs else ():
         if t == 2 and agents is None:

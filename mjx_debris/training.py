@@ -170,13 +170,19 @@ def task1_agent(cfg: Config, key: jax.Array) -> td3.TD3State:
     return td3.init(key, cfg.td3, env_lib.OBS_C_SIZE, 0, ACTION_DIM, use_obstacle=False)
 
 
-def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
-    """The shapes and shardings of `init_seeds(task, key, agents)` without building it (for restoring a checkpoint
-    and compiling ahead of time); task 2 takes its agents' shapes from a new task-1 agent when `agents` is None."""
+def abstract_init_inputs(task: Task, agents: td3.TD3State | None = None) -> tuple:
+    """The shapes of `task.init_fn`'s (keys, agents) as `init_seeds` passes them; task 2 takes its agents' shapes
+    from a new task-1 agent when `agents` is None."""
     keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), task.cfg.train.seeds))
     if task.task == 2 and agents is None:
         agents = sharding.replicated(jax.eval_shape(jax.vmap(lambda k: task1_agent(task.cfg, k)), keys), task.mesh)
-    return sharding.abstract(jax.eval_shape(task.init_fn, keys, agents), task.mesh)
+    return keys, agents
+
+
+def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
+    """The shapes and shardings of `init_seeds(task, key, agents)` without building it (for restoring a checkpoint
+    and compiling ahead of time)."""
+    return sharding.abstract(jax.eval_shape(task.init_fn, *abstract_init_inputs(task, agents)), task.mesh)
 
 
 def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:
