@@ -1,6 +1,8 @@
 """Shared setup: fast XLA compiles and one compiled model per test session (compiles dominate on 2 cores)."""
 
+import importlib.util
 import os
+import pathlib
 
 # The suite is compile-bound: less LLVM optimisation halves XLA's CPU compile time for the same programs
 # (results agree to ~1e-7). Set before JAX starts; subprocesses started by tests inherit it.
@@ -13,6 +15,8 @@ import pytest  # noqa: E402
 
 from mjx_debris import model  # noqa: E402
 
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
 
 # Files by their time in the suite on the 2-core CPU, slowest first (`pytest --durations`); the rest follow in
 # collection order. With `--dist loadfile --no-loadscope-reorder`, each xdist worker takes the next file when it
@@ -24,6 +28,14 @@ SLOWEST_FILES_FIRST = ("test_run.py", "test_controller.py", "test_learning.py", 
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(SLOWEST_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def script(name: str):
+    """A top-level script (train.py, eval.py) imported as a module, to call its functions in this process."""
+    spec = importlib.util.spec_from_file_location(name.removesuffix(".py") + "_script", ROOT / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")

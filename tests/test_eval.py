@@ -5,7 +5,6 @@ can be made, and what each evaluation scenario changes in the configs, the loade
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 
 import dataclasses
-import importlib.util
 import os
 import pathlib
 import subprocess
@@ -18,11 +17,11 @@ import jaxlie
 import mujoco
 import numpy as np
 import pytest
+from conftest import ROOT, script
 
 from mjx_debris import env as env_lib, evaluate, model, tasks, video
 from mjx_debris.config import Config
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
 
 
 def home_data(robot) -> mujoco.MjData:
@@ -178,10 +177,7 @@ def test_negative_noise_fails_before_loading(tmp_path):
 
 
 def test_a_shielded_report_does_not_overwrite_the_plain_one(tmp_path):
-    spec = importlib.util.spec_from_file_location("eval_script", ROOT / "eval.py")
-    eval_script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(eval_script)
-    names = {eval_script.default_report(tmp_path, {"scenario": "far_targets", "shield": shield}).name
+    names = {script("eval.py").default_report(tmp_path, {"scenario": "far_targets", "shield": shield}).name
              for shield in (False, True)}
     assert names == {"eval_far_targets.json", "eval_far_targets_shield.json"}
 

@@ -5,7 +5,6 @@ compilation cache."""
 import csv
 import json
 import os
-import pathlib
 import shutil
 import signal
 import subprocess
@@ -14,8 +13,8 @@ import time
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = ["--preset", "smoke", "--model.integrator", "euler", "--train.seeds", "1", "--train.num-envs", "4", "--env.episode-steps", "5",
         "--replay.capacity-per-env", "20", "--train.task1-episodes", "16", "--train.task2-episodes", "12",
         "--train.checkpoint-every", "1", "--train.steps-per-epoch", "5", "--train.updates-per-epoch", "2",

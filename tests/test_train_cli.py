@@ -5,19 +5,15 @@ JAX and MuJoCo imports on 2 cores); those that get as far as loading the model o
 `python train.py` itself.
 """
 
-import importlib.util
-import pathlib
 import subprocess
 import sys
 
 import pytest
+from conftest import ROOT, script
 
 from mjx_debris import config
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
-_spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
-train_script = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(train_script)
+train_script = script("train.py")
 
 
 def train(*args, cwd=ROOT):
