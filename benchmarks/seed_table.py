@@ -2,12 +2,14 @@
 
 Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
        python -m benchmarks.seed_table METRICS_CSV --task 2 --window 25
+       python -m benchmarks.seed_table METRICS_CSV --task 2 --spans 3-42 43-157 133-157
        python -m benchmarks.seed_table METRICS_CSV --figures DIR
 
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
-N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch); then
-`run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs' episodes reached the bars, per seed).
+N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch), or with --spans
+over each given span of epochs; then `run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs'
+episodes reached the bars, per seed).
 With --figures DIR also train.py's PNGs of the run (`run.figures`), drawn from metrics.csv alone: for a run of
 which only metrics.csv came back from a device (E_p from the config.json beside it, else the default config's).
 Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
@@ -39,20 +41,33 @@ def history_from_csv(path: str) -> list[dict]:
     return list(epochs.values())
 
 
-def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
+def pooled(rows: dict[int, dict], key: str, spans: list[tuple[int, int]]) -> list[tuple[int, int, np.ndarray,
+                                                                                     np.ndarray, float]]:
     """(first epoch, last epoch, episodes per seed, `run.episode_rate` of key per seed (NaN where none ended), the
-    same over all seeds) of each `window` epochs in turn."""
+    same over all seeds) over the epochs first..last of each span."""
     out = []
-    epochs = sorted(rows)
-    for i in range(0, len(epochs), window):
-        span = epochs[i:i + window]
-        chunk = [rows[e] for e in span]
+    for first, last in spans:
+        chunk = [rows[e] for e in sorted(rows) if first <= e <= last]
         seeds = len(chunk[0]["episodes"])
         rates = [run.episode_rate(chunk, key, seed) for seed in range(seeds)] + [run.episode_rate(chunk, key)]
         rates = [np.nan if r is None else r for r in rates]
-        out.append((span[0], span[-1], np.array([h["episodes"] for h in chunk], float).sum(0), np.array(rates[:-1]),
+        out.append((first, last, np.array([h["episodes"] for h in chunk], float).sum(0), np.array(rates[:-1]),
                     rates[-1]))
     return out
+
+
+def windowed(rows: dict[int, dict], key: str, window: int) -> list[tuple[int, int, np.ndarray, np.ndarray, float]]:
+    """`pooled` over each `window` epochs in turn."""
+    epochs = sorted(rows)
+    return pooled(rows, key, [(epochs[i], epochs[min(i + window, len(epochs)) - 1])
+                              for i in range(0, len(epochs), window)])
+
+
+def span(text: str) -> tuple[int, int]:
+    first, _, last = text.partition("-")
+    if not (first.isdigit() and last.isdigit() and 0 < int(first) <= int(last)):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be FIRST-LAST, epochs with 1 <= FIRST <= LAST")
+    return int(first), int(last)
 
 
 def main(argv=None):
@@ -62,6 +77,8 @@ def main(argv=None):
     p.add_argument("--epochs", type=int, nargs="+")
     p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
     p.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
+    p.add_argument("--spans", type=span, nargs="+", metavar="FIRST-LAST",
+                   help="rates over each span of epochs, weighted by their episodes (e.g. the demo epochs 3-42)")
     p.add_argument("--figures", type=pathlib.Path, help="also draw train.py's PNGs of the run into this folder")
     a = p.parse_args(argv)
     if a.window is not None and a.window < 1:
@@ -72,17 +89,20 @@ def main(argv=None):
         raise SystemExit(f"seed_table: {a.metrics_csv} holds no task-{a.task} epoch")
     chosen = a.epochs or [e for e, h in rows.items() if all(n > 0 for n in h["episodes"])]
     missing = [e for e in chosen if e not in rows]
+    missing += [last for _, last in a.spans or () if last not in rows]
     if missing:
         raise SystemExit(f"seed_table: task {a.task} has no epoch {missing[0]} (it has 1-{max(rows)})")
     seeds = len(next(iter(rows.values()))["episodes"])
     columns = " | ".join(f"seed {s}" for s in range(seeds))
     for key in a.keys:
-        if a.window:
-            print(f"\n{key}, task {a.task}, per {a.window} epochs (episodes)\n| epochs | wall s at the end | {columns} "
+        if a.window or a.spans:
+            per = f"per {a.window} epochs" if a.window else "per span of epochs"
+            print(f"\n{key}, task {a.task}, {per} (episodes)\n| epochs | wall s at the end | {columns} "
                   f"| all seeds |\n|---|---|" + "---|" * (seeds + 1))
-            for first, last, n, v, pooled in windowed(rows, key, a.window):
+            spans = windowed(rows, key, a.window) if a.window else pooled(rows, key, a.spans)
+            for first, last, n, v, all_seeds in spans:
                 print(f"| {first}-{last} | {rows[last]['wall_seconds']:.1f} | "
-                      + " | ".join(f"{x:.3f} ({m:.0f})" for x, m in zip(v, n)) + f" | {pooled:.3f} |")
+                      + " | ".join(f"{x:.3f} ({m:.0f})" for x, m in zip(v, n)) + f" | {all_seeds:.3f} |")
             continue
         print(f"\n{key}, task {a.task}\n| epoch | wall s | {columns} |\n|---|---|" + "---|" * seeds)
         for e in chosen:

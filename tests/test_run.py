@@ -116,8 +116,8 @@ def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
 
 def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     """--window: 3 of 4 episodes and 0 of 1 pool to 3 of 5, an epoch without episodes adds nothing, a window
-    without any is NaN."""
-    from benchmarks.seed_table import windowed
+    without any is NaN; --spans pools the epochs it names."""
+    from benchmarks.seed_table import pooled, windowed
 
     nan = float("nan")
     rows = {1: {"episodes": [4, 0], "success_rate": [0.75, nan]}, 2: {"episodes": [1, 0], "success_rate": [0.0, nan]},
@@ -126,6 +126,9 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     assert (f1, l1, f2, l2) == (1, 2, 3, 3)
     assert list(n1) == [5, 0] and v1[0] == pytest.approx(0.6) and np.isnan(v1[1]) and all1 == pytest.approx(0.6)
     assert list(n2) == [0, 2] and np.isnan(v2[0]) and v2[1] == pytest.approx(0.5) and all2 == pytest.approx(0.5)
+    ((first, last, n, v, pooled_all),) = pooled(rows, "success_rate", [(1, 3)])  # --spans 1-3: 3 of 5 and 1 of 2
+    assert (first, last, list(n)) == (1, 3, [5, 2]) and list(v) == pytest.approx([0.6, 0.5])
+    assert pooled_all == pytest.approx(4 / 7)
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
