@@ -76,8 +76,9 @@ def main(argv=None):
     p.add_argument("--task", type=int, default=1, choices=(1, 2))
     p.add_argument("--epochs", type=int, nargs="+")
     p.add_argument("--keys", nargs="+", default=["success_rate", "action_at_bound", "distance"], choices=PER_SEED)
-    p.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
-    p.add_argument("--spans", type=span, nargs="+", metavar="FIRST-LAST",
+    pooling = p.add_mutually_exclusive_group()
+    pooling.add_argument("--window", type=int, help="rates over each N epochs, weighted by their episodes")
+    pooling.add_argument("--spans", type=span, nargs="+", metavar="FIRST-LAST",
                    help="rates over each span of epochs, weighted by their episodes (e.g. the demo epochs 3-42)")
     p.add_argument("--figures", type=pathlib.Path, help="also draw train.py's PNGs of the run into this folder")
     a = p.parse_args(argv)
