@@ -17,6 +17,9 @@
 #   versus:  Euler at batch 32768: the step anatomy, then the env at 32768 against its ceiling, each first for the package
 #            copied with models/ into .before/ (carry .before; PYTHONPATH puts it first; it finds its MJCF beside it),
 #            then the tree's (a quarter of the limit each): a change against its parent on one card in one call
+#   versus-default: `python train.py` (the default) for the package copied with models/ into .before/, then for the
+#            tree's, each from its own empty compilation cache (half the limit each): a change to the training loop
+#            against its parent, start to exit, on one card in one call
 #   reset:   Euler: the step anatomy at 32768 (both whole steps), then the env at 32768 and 65536 against its ceiling,
 #            first as jit(vmap(env.step)), then as env.step_batch (a third of the limit each): what building fresh
 #            episodes only for the envs that finished saves, on one card in one call
@@ -33,16 +36,16 @@
 #            half the limit each; 140-160 s each on an H200): the next call on the machine that ran `guided`
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default, seed1, scaled and guided also the run's metrics.csv, summary.json, time_to_solve.png and
 # task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|reset|learner|epochkernels|guided|guided-eval|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, reset, learner, epochkernels, guided, guided-eval or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-eval or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -74,6 +77,17 @@ case $part in
                  runpy.run_module('benchmarks.$what', run_name='__main__')" $args
             done
           done >"$out/versus.log" 2>&1 ;;
+  versus-default) [ -d .before/mjx_debris ] && [ -d .before/models ] || { echo "versus-default: no .before/mjx_debris or .before/models"; exit 2; }
+                  for tree in .before .; do
+                    name=${tree#.}; name=${name:-tree}
+                    echo "== python train.py, package of $tree, empty compilation cache"
+                    rm -rf "/tmp/cache_$name" "/tmp/default_$name"
+                    PYTHONPATH=$PWD/$tree:$PYTHONPATH JAX_COMPILATION_CACHE_DIR="/tmp/cache_$name" \
+                      timeout $((limit / 2)) python -P -c "import mjx_debris, runpy, sys; print(mjx_debris.__file__); \
+                        sys.argv[0] = 'train.py'; runpy.run_path('train.py', run_name='__main__')" \
+                      --out "/tmp/default_$name" --force
+                    for f in metrics.csv summary.json; do cp "/tmp/default_$name/$f" "$out/versus-default_${name}_$f"; done
+                  done >"$out/versus-default.log" 2>&1 ;;
   reset) { timeout $((limit / 3)) python -m benchmarks.step_anatomy --batch 32768 --integrator euler
            for form in --per-instance ""; do
              timeout $((limit / 3)) python -m benchmarks.env_throughput --integrator euler --batch 32768 65536 --steps 5 $form
