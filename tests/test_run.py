@@ -131,6 +131,26 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     assert pooled_all == pytest.approx(4 / 7)
 
 
+def test_teacher_variants_take_the_best_setting_of_each_scene():
+    """Best of K over 4 scenes: a capture by any setting counts, a scene counts as collided only when every setting
+    collided; the greedy picks take the setting with most new captures first; the drawn settings start with the
+    package's and stay in their ranges."""
+    from benchmarks import teacher_variants as tv
+
+    success = np.array([[1, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 0]], bool)
+    collided = np.array([[0, 0, 1, 1], [1, 1, 0, 1], [0, 1, 0, 0]], bool)
+    assert tv.best_of(success, collided) == {"success": 0.75, "collision": 0.0, "timeout": 0.25}
+    assert tv.best_of(success[1:], collided[1:])["collision"] == 0.25  # scene 1 (scene 3: row 2 timed out)
+    assert tv.best_of(success[:2], collided[:2])["collision"] == 0.25  # scene 3: both rows collided
+    assert tv.greedy_picks(success, 3)[:2] == [0, 1]
+    settings = tv.draw_settings(50, seed=1)
+    assert settings.shape == (50, len(tv.NAMES))
+    assert list(settings[0]) == pytest.approx([tv.DEFAULTS[n] for n in tv.NAMES])
+    for j, name in enumerate(tv.NAMES):
+        low, high = tv.RANGES[name]
+        assert np.all((settings[1:, j] >= low * (1 - 1e-6)) & (settings[1:, j] <= high * (1 + 1e-6))), name
+
+
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
     from mjx_debris.run import final_rate
     # Task 1's synchronous episodes end every 10th epoch: the last 10 epochs (50-59) hold one such epoch.
