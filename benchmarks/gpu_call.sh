@@ -34,8 +34,9 @@
 #            (about 400 s on an H200 from a cold cache, so eval.py does not fit in the same call)
 #   guided-eval: eval.py on the guided run's last checkpoint, without and with the shield (128 episodes a seed,
 #            half the limit each; 140-160 s each on an H200): the next call on the machine that ran `guided`
-#   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0, then of
-#            seed 1 (half the limit each; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
+#   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
+#            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
+#            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
 # Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
@@ -111,10 +112,11 @@ case $part in
                  echo "== eval.py /tmp/guided --episodes 128 $shield"
                  timeout $((limit / 2)) python eval.py /tmp/guided --episodes 128 $shield
                done >"$out/guided-eval.log" 2>&1 ;;
-  variants) for seed in 0 1; do
-              timeout $((limit / 2)) python -m benchmarks.teacher_variants --envs 256 --seed $seed --variants 64 \
-                --save "$out/variants_seed$seed.npz"
-            done >"$out/variants.log" 2>&1 ;;
+  variants) { timeout $((limit * 2 / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 0 --variants 64 \
+                --select-every 10 --horizon 40 --select 16 --save "$out/variants_seed0.npz"
+              timeout $((limit / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 1 --variants 64 \
+                --save "$out/variants_seed1.npz"
+            } >"$out/variants.log" 2>&1 ;;
   epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3
            timeout $((limit / 3)) python -m benchmarks.learner_throughput --batch 256 --task 2
          } >"$out/epoch.log" 2>&1 ;;

@@ -5,11 +5,16 @@ best of the K ("best of K": captured if any setting captured, else timed out if 
 collided) is what a teacher that may try every setting from the episode's start, in the simulator, and keep the
 best would reach; a few settings chosen greedily on the even scenes and scored on the odd ones say how many it
 needs without choosing on the scenes it is scored on.
+With --select-every R (and --horizon H, --select K), the same scenes also run under a selecting teacher, a policy:
+every R agent steps it simulates each of the first K settings for H steps from the state reached (the env is
+deterministic in task 2, so the rollout is what that setting would do), and acts for the next R steps with the one
+whose rollout ends best (a capture, the earliest first; then the least distance to the capture point at its end;
+a collision last).
 
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
 Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
-       [--episode-steps N] [--save FILE]
+       [--episode-steps N] [--save FILE] [--select-every R] [--horizon H] [--select K]
 """
 
 import argparse
@@ -23,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import device_name
-from benchmarks.scripted_baseline import DETOUR_FLAGS, first_episodes
+from benchmarks.scripted_baseline import DETOUR_FLAGS, episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import env as E
 from mjx_debris import model
@@ -45,16 +50,60 @@ def draw_settings(count: int, seed: int) -> np.ndarray:
     return np.concatenate([np.array([[DEFAULTS[n] for n in NAMES]]), drawn]).astype(np.float32)
 
 
+def act(env: E.Env, state: E.State, row: jnp.ndarray) -> jnp.ndarray:
+    """The detour's action with the setting `row` (NAMES' order)."""
+    return planner.detour(env, row[0], *row[1:3], row[3], planner.BARRIER, *row[4:])(state)
+
+
 def settings_outcomes(env: E.Env, keys, settings: np.ndarray, gamma: float):
     """success, collided, closest, each (K, envs): env i's first episode under the detour with setting k."""
     k, n = len(settings), len(keys)
-
-    def act(state, row):
-        return planner.detour(env, row[0], *row[1:3], row[3], planner.BARRIER, *row[4:])(state)
-
     rows = jnp.repeat(jnp.asarray(settings), n, axis=0)
-    success, collided, _, closest, *_ = first_episodes(env, act, jnp.tile(keys, (k, 1)), gamma, rows)
+    success, collided, _, closest, *_ = first_episodes(env, lambda state, row: act(env, state, row),
+                                                    jnp.tile(keys, (k, 1)), gamma, rows)
     return tuple(np.asarray(x).reshape(k, n) for x in (success.astype(bool), collided.astype(bool), closest))
+
+
+def rollout_cost(env: E.Env, state: E.State, row: jnp.ndarray, horizon: int) -> jnp.ndarray:
+    """The cost of `horizon` agent steps from `state` under setting `row`: -1 + 0.001 t for a capture at step t,
+    10 - 0.001 t for a collision, else the ee's distance (m) from the capture point at the end (or where the
+    episode ran out of time)."""
+
+    def step(carry, _):
+        s, ended, captured, collided, distance, t = carry
+        s = env.step(s, act(env, s, row))
+        done = s.terminated | s.truncated
+        first = ~ended & done
+        captured = captured | (first & s.final["success"])
+        collided = collided | (first & s.terminated & ~s.final["success"])
+        distance = jnp.where(ended, distance, s.metrics["distance"])
+        return (s, ended | done, captured, collided, distance, t + (~ended).astype(jnp.int32)), None
+
+    false = jnp.array(False)
+    (_, _, captured, collided, distance, t), _ = jax.lax.scan(
+        step, (state, false, false, false, jnp.array(0.0), jnp.array(0)), None, length=horizon)
+    return jnp.where(captured, -1.0 + 0.001 * t, jnp.where(collided, 10.0 - 0.001 * t, distance))
+
+
+def selected_outcomes(env: E.Env, keys, settings: np.ndarray, every: int, horizon: int, gamma: float):
+    """success, collided, closest (envs,) of each env's first episode under the selecting teacher of the module
+    docstring, and the setting it chose at each of its choices (envs, choices)."""
+    rows = jnp.asarray(settings)
+    choices = -(-env.cfg.episode_steps // every)
+
+    def one(key):
+        def block(carry, _):
+            costs = jax.vmap(lambda row: rollout_cost(env, carry[0], row, horizon))(rows)
+            k = jnp.argmin(costs)
+            carry, (success, collided, *_) = first_episode_steps(env, lambda s: act(env, s, rows[k]), carry, every,
+                                                                 gamma)
+            return carry, (success, collided, k)
+
+        carry, (success, collided, chosen) = jax.lax.scan(block, episode_start(env, key), None, length=choices)
+        return jnp.sum(success) > 0, jnp.sum(collided) > 0, carry[2], chosen
+
+    success, collided, closest, chosen = jax.jit(jax.vmap(one))(keys)
+    return np.asarray(success), np.asarray(collided), np.asarray(closest), np.asarray(chosen)
 
 
 def best_of(success: np.ndarray, collided: np.ndarray) -> dict:
@@ -85,9 +134,14 @@ def main():
     p.add_argument("--variant-seed", type=int, default=0)
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--save", help="npz file for the per-scene outcomes")
+    p.add_argument("--select-every", type=int, help="R: also run the selecting teacher, choosing every R steps")
+    p.add_argument("--horizon", type=int, default=40, help="H: the selecting teacher's rollouts (agent steps)")
+    p.add_argument("--select", type=int, default=16, help="K: the selecting teacher tries the first K settings")
     a = p.parse_args()
     if a.variants < 1 or a.envs < 2:
         p.error("--variants needs at least 1, --envs at least 2")
+    if a.select_every is not None and (a.select_every < 1 or a.horizon < 1 or not 1 <= a.select <= a.variants):
+        p.error("--select-every and --horizon need at least 1, --select between 1 and --variants")
     cfg = config_lib.PRESETS["paper"]
     if a.episode_steps is not None:
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, episode_steps=a.episode_steps))
@@ -119,12 +173,30 @@ def main():
         greedy.append({"settings": chosen, **scored})
         print(f"  {count} picked on the even scenes {chosen}, on the odd ones: success {scored['success']:.3f}, "
               f"debris collision {scored['collision']:.3f}")
+    selected = None
+    if a.select_every is not None:
+        t0 = time.perf_counter()
+        sel_success, sel_collided, sel_closest, chosen = selected_outcomes(
+            env, keys, settings[:a.select], a.select_every, a.horizon, cfg.td3.gamma)
+        selected = {"every": a.select_every, "horizon": a.horizon, "settings": a.select,
+                    "seconds": time.perf_counter() - t0, "success": float(sel_success.mean()),
+                    "collision": float(sel_collided.mean()), "median_closest_m": float(np.median(sel_closest)),
+                    "best_of_the_same": best_of(success[:a.select], collided[:a.select]),
+                    "choices_of_setting_0": float(np.mean(chosen == 0))}
+        print(f"selecting teacher (the first {a.select} settings, every {a.select_every} steps, rollouts of "
+              f"{a.horizon}; {selected['seconds']:.1f} s compile included): success {selected['success']:.3f}, "
+              f"debris collision {selected['collision']:.3f}, median closest approach "
+              f"{selected['median_closest_m']:.3f} m; best of the same {a.select} from the start: success "
+              f"{selected['best_of_the_same']['success']:.3f}; setting 0 in {selected['choices_of_setting_0']:.2f}"
+              f" of the choices")
     if a.save:
+        extra = {} if selected is None else {"selected_success": sel_success, "selected_collided": sel_collided,
+                                             "selected_choices": chosen}
         np.savez(a.save, success=success, collided=collided, closest=closest, settings=settings,
-                 names=np.array(NAMES))
+                 names=np.array(NAMES), **extra)
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "variants": a.variants,
                       "variant_seed": a.variant_seed, "episode_steps": cfg.env.episode_steps, "seconds": seconds,
-                      "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy}))
+                      "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy, "selected": selected}))
 
 
 if __name__ == "__main__":
