@@ -14,7 +14,7 @@ a collision last).
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
 Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
-       [--episode-steps N] [--save FILE] [--select-every R] [--horizon H] [--select K]
+       [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K]
 """
 
 import argparse
@@ -55,13 +55,19 @@ def act(env: E.Env, state: E.State, row: jnp.ndarray) -> jnp.ndarray:
     return planner.detour(env, row[0], *row[1:3], row[3], planner.BARRIER, *row[4:])(state)
 
 
-def settings_outcomes(env: E.Env, keys, settings: np.ndarray, gamma: float):
-    """success, collided, closest, each (K, envs): env i's first episode under the detour with setting k."""
-    k, n = len(settings), len(keys)
-    rows = jnp.repeat(jnp.asarray(settings), n, axis=0)
-    success, collided, _, closest, *_ = first_episodes(env, lambda state, row: act(env, state, row),
-                                                    jnp.tile(keys, (k, 1)), gamma, rows)
-    return tuple(np.asarray(x).reshape(k, n) for x in (success.astype(bool), collided.astype(bool), closest))
+def settings_outcomes(env: E.Env, keys, settings: np.ndarray, gamma: float, chunk: int):
+    """success, collided, closest, each (K, envs): env i's first episode under the detour with setting k, `chunk`
+    settings per call of one compiled program (the last chunk padded with its last setting)."""
+    n = len(keys)
+    run = jax.jit(lambda rows: first_episodes(env, lambda state, row: act(env, state, row),
+                                              jnp.tile(keys, (chunk, 1)), gamma, jnp.repeat(rows, n, axis=0))[:4])
+    parts = []
+    for start in range(0, len(settings), chunk):
+        rows = settings[start:start + chunk]
+        rows = np.concatenate([rows, np.repeat(rows[-1:], chunk - len(rows), axis=0)])
+        parts.append([np.asarray(x).reshape(chunk, n) for x in run(jnp.asarray(rows))])
+    success, collided, _, closest = (np.concatenate(x)[:len(settings)] for x in zip(*parts))
+    return success.astype(bool), collided.astype(bool), closest
 
 
 def rollout_cost(env: E.Env, state: E.State, row: jnp.ndarray, horizon: int) -> jnp.ndarray:
@@ -134,12 +140,13 @@ def main():
     p.add_argument("--variant-seed", type=int, default=0)
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--save", help="npz file for the per-scene outcomes")
+    p.add_argument("--chunk", type=int, help="settings per compiled call (default: all at once)")
     p.add_argument("--select-every", type=int, help="R: also run the selecting teacher, choosing every R steps")
     p.add_argument("--horizon", type=int, default=40, help="H: the selecting teacher's rollouts (agent steps)")
     p.add_argument("--select", type=int, default=16, help="K: the selecting teacher tries the first K settings")
     a = p.parse_args()
-    if a.variants < 1 or a.envs < 2:
-        p.error("--variants needs at least 1, --envs at least 2")
+    if a.variants < 1 or a.envs < 2 or (a.chunk is not None and a.chunk < 1):
+        p.error("--variants and --chunk need at least 1, --envs at least 2")
     if a.select_every is not None and (a.select_every < 1 or a.horizon < 1 or not 1 <= a.select <= a.variants):
         p.error("--select-every and --horizon need at least 1, --select between 1 and --variants")
     cfg = config_lib.PRESETS["paper"]
@@ -151,7 +158,7 @@ def main():
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     settings = draw_settings(a.variants, a.variant_seed)
     t0 = time.perf_counter()
-    success, collided, closest = settings_outcomes(env, keys, settings, cfg.td3.gamma)
+    success, collided, closest = settings_outcomes(env, keys, settings, cfg.td3.gamma, a.chunk or a.variants)
     seconds = time.perf_counter() - t0
     rows = [{**dict(zip(NAMES, map(float, s))), "success": float(sc.mean()), "collision": float(co.mean())}
             for s, sc, co in zip(settings, success, collided)]
