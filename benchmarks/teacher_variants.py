@@ -14,7 +14,7 @@ a collision last).
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
 Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
-       [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K]
+       [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K] [--select-only]
 """
 
 import argparse
@@ -144,9 +144,13 @@ def main():
     p.add_argument("--select-every", type=int, help="R: also run the selecting teacher, choosing every R steps")
     p.add_argument("--horizon", type=int, default=40, help="H: the selecting teacher's rollouts (agent steps)")
     p.add_argument("--select", type=int, default=16, help="K: the selecting teacher tries the first K settings")
+    p.add_argument("--select-only", action="store_true",
+                   help="run the selecting teacher alone, not each setting's own episodes (best of K)")
     a = p.parse_args()
     if a.variants < 1 or a.envs < 2 or (a.chunk is not None and a.chunk < 1):
         p.error("--variants and --chunk need at least 1, --envs at least 2")
+    if a.select_only and a.select_every is None:
+        p.error("--select-only needs --select-every")
     if a.select_every is not None and (a.select_every < 1 or a.horizon < 1 or not 1 <= a.select <= a.variants):
         p.error("--select-every and --horizon need at least 1, --select between 1 and --variants")
     cfg = config_lib.PRESETS["paper"]
@@ -157,29 +161,33 @@ def main():
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     settings = draw_settings(a.variants, a.variant_seed)
-    t0 = time.perf_counter()
-    success, collided, closest = settings_outcomes(env, keys, settings, cfg.td3.gamma, a.chunk or a.variants)
-    seconds = time.perf_counter() - t0
-    rows = [{**dict(zip(NAMES, map(float, s))), "success": float(sc.mean()), "collision": float(co.mean())}
-            for s, sc, co in zip(settings, success, collided)]
-    print(f"{a.variants} detour settings x {a.envs} scenes (keys of seed {a.seed}; {device_name()}), "
-          f"{seconds:.1f} s compile included")
-    for i in np.argsort([-r["success"] for r in rows]):
-        r = rows[i]
-        print(f"  setting {i:3d}: " + " ".join(f"{n} {r[n]:.3g}" for n in NAMES)
-              + f": success {r['success']:.3f}, debris collision {r['collision']:.3f}")
-    union = best_of(success, collided)
-    print(f"best of {a.variants}: success {union['success']:.3f}, debris collision {union['collision']:.3f}, "
-          f"timeout {union['timeout']:.3f}")
-    even, odd = slice(0, None, 2), slice(1, None, 2)
-    picks = greedy_picks(success[:, even], 8)
-    greedy = []
-    for count in (1, 2, 4, 8):
-        chosen = picks[:count]
-        scored = best_of(success[chosen][:, odd], collided[chosen][:, odd])
-        greedy.append({"settings": chosen, **scored})
-        print(f"  {count} picked on the even scenes {chosen}, on the odd ones: success {scored['success']:.3f}, "
-              f"debris collision {scored['collision']:.3f}")
+    union = greedy = seconds = None
+    rows, arrays = [], {"settings": settings, "names": np.array(NAMES)}
+    if not a.select_only:
+        t0 = time.perf_counter()
+        success, collided, closest = settings_outcomes(env, keys, settings, cfg.td3.gamma, a.chunk or a.variants)
+        seconds = time.perf_counter() - t0
+        rows = [{**dict(zip(NAMES, map(float, s))), "success": float(sc.mean()), "collision": float(co.mean())}
+                for s, sc, co in zip(settings, success, collided)]
+        print(f"{a.variants} detour settings x {a.envs} scenes (keys of seed {a.seed}; {device_name()}), "
+              f"{seconds:.1f} s compile included")
+        for i in np.argsort([-r["success"] for r in rows]):
+            r = rows[i]
+            print(f"  setting {i:3d}: " + " ".join(f"{n} {r[n]:.3g}" for n in NAMES)
+                  + f": success {r['success']:.3f}, debris collision {r['collision']:.3f}")
+        arrays |= {"success": success, "collided": collided, "closest": closest}
+        union = best_of(success, collided)
+        print(f"best of {a.variants}: success {union['success']:.3f}, debris collision {union['collision']:.3f}, "
+              f"timeout {union['timeout']:.3f}")
+        even, odd = slice(0, None, 2), slice(1, None, 2)
+        picks = greedy_picks(success[:, even], 8)
+        greedy = []
+        for count in (1, 2, 4, 8):
+            chosen = picks[:count]
+            scored = best_of(success[chosen][:, odd], collided[chosen][:, odd])
+            greedy.append({"settings": chosen, **scored})
+            print(f"  {count} picked on the even scenes {chosen}, on the odd ones: success {scored['success']:.3f}, "
+                  f"debris collision {scored['collision']:.3f}")
     selected = None
     if a.select_every is not None:
         t0 = time.perf_counter()
@@ -188,19 +196,18 @@ def main():
         selected = {"every": a.select_every, "horizon": a.horizon, "settings": a.select,
                     "seconds": time.perf_counter() - t0, "success": float(sel_success.mean()),
                     "collision": float(sel_collided.mean()), "median_closest_m": float(np.median(sel_closest)),
-                    "best_of_the_same": best_of(success[:a.select], collided[:a.select]),
+                    "best_of_the_same": None if a.select_only else best_of(success[:a.select], collided[:a.select]),
                     "choices_of_setting_0": float(np.mean(chosen == 0))}
+        arrays |= {"selected_success": sel_success, "selected_collided": sel_collided, "selected_choices": chosen}
+        same = selected["best_of_the_same"]
         print(f"selecting teacher (the first {a.select} settings, every {a.select_every} steps, rollouts of "
               f"{a.horizon}; {selected['seconds']:.1f} s compile included): success {selected['success']:.3f}, "
               f"debris collision {selected['collision']:.3f}, median closest approach "
-              f"{selected['median_closest_m']:.3f} m; best of the same {a.select} from the start: success "
-              f"{selected['best_of_the_same']['success']:.3f}; setting 0 in {selected['choices_of_setting_0']:.2f}"
-              f" of the choices")
+              f"{selected['median_closest_m']:.3f} m; "
+              + ("" if same is None else f"best of the same {a.select} from the start: success {same['success']:.3f}; ")
+              + f"setting 0 in {selected['choices_of_setting_0']:.2f} of the choices")
     if a.save:
-        extra = {} if selected is None else {"selected_success": sel_success, "selected_collided": sel_collided,
-                                             "selected_choices": chosen}
-        np.savez(a.save, success=success, collided=collided, closest=closest, settings=settings,
-                 names=np.array(NAMES), **extra)
+        np.savez(a.save, **arrays)
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "variants": a.variants,
                       "variant_seed": a.variant_seed, "episode_steps": cfg.env.episode_steps, "seconds": seconds,
                       "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy, "selected": selected}))
