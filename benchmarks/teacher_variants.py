@@ -52,7 +52,7 @@ def draw_settings(count: int, seed: int) -> np.ndarray:
 
 def act(env: E.Env, state: E.State, row: jnp.ndarray) -> jnp.ndarray:
     """The detour's action with the setting `row` (NAMES' order)."""
-    return planner.detour(env, row[0], *row[1:3], row[3], planner.BARRIER, *row[4:])(state)
+    return planner.detour(env, barrier=planner.BARRIER, **dict(zip(NAMES, row)))(state)
 
 
 def settings_outcomes(env: E.Env, keys, settings: np.ndarray, gamma: float, chunk: int):
