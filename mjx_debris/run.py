@@ -5,6 +5,7 @@ Everything between two jit-compiled epochs happens here; nothing here runs insid
 
 from __future__ import annotations
 
+import concurrent.futures
 import csv
 import json
 import pathlib
@@ -223,13 +224,16 @@ def compiling() -> bool:
 
 class CompileAhead:
     """A task's epoch function, traced and compiled for its carry's shapes in a daemon thread, so that task 2
-    compiles while task 1 trains (an interrupted run exits without waiting for it). Tracing holds the GIL, so
-    a CompileAhead given `after` starts tracing once that one has been traced, during its compile. Each traces
-    from cleared JAX caches: a program lowered after another one shares its cached pieces and comes out
-    different, so that task 2's would miss the persistent compilation cache when a resume starts in task 2."""
+    compiles while task 1 trains (an interrupted run exits without waiting for it). A task that follows another
+    (`after` given) gets its init compiled there too, beside its epoch, instead of between the tasks (31 s of the
+    38 s between them in a cold `--preset smoke` run on 2 CPU cores). Tracing holds the GIL, so a CompileAhead
+    given `after` starts tracing once that one has been traced, during its compile. Each traces from cleared JAX
+    caches: a program lowered after another one shares its cached pieces and comes out different, so that task
+    2's would miss the persistent compilation cache when a resume starts in task 2."""
 
     def __init__(self, task: training.Task, after: CompileAhead | None = None):
-        self._result = None
+        self.task, self.init_ahead = task, after is not None
+        self._result = self._init = None
         self.traced = threading.Event()
         self._thread = threading.Thread(target=self._compile, args=(task, after), daemon=True)
         self._thread.start()
@@ -241,8 +245,15 @@ class CompileAhead:
                 after.traced.wait()
             jax.clear_caches()
             lowered = task.epoch_fn.lower(training.abstract_seeds(task))
+            init = task.init_fn.lower(*training.abstract_init_inputs(task)) if self.init_ahead else None
             self.traced.set()
-            self._result = lowered.compile()
+            if init is None:
+                self._result = lowered.compile()
+            else:
+                with concurrent.futures.ThreadPoolExecutor(1) as pool:  # XLA compiles both at once, off the GIL
+                    init_compiled = pool.submit(init.compile)
+                    self._result = lowered.compile()
+                    self._init = init_compiled.result()
         except BaseException as e:  # re-raised in the main thread by get()
             self._result = e
         finally:
@@ -257,6 +268,14 @@ class CompileAhead:
         if isinstance(self._result, BaseException):
             raise self._result
         return self._result
+
+    def init_seeds(self, key: jax.Array, agents) -> training.Carry:
+        """`training.init_seeds` of the task: through its init compiled ahead (blocks until both are), or, for the
+        first task, jit's own compile alongside the epoch's."""
+        if not self.init_ahead:
+            return training.init_seeds(self.task, key, agents)
+        self.get()
+        return training.init_seeds(self.task, key, agents, self._init)
 
 
 def _stopped(problem: str, out: pathlib.Path, saved: int | None) -> RunError:
@@ -314,14 +333,14 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
                       f"{start[1]}", flush=True)
                 start = None
             else:
-                carry = training.init_seeds(task, k_task, agents)
+                if task_id != min(compiled) and not compiled[task_id].ready():
+                    print(f"task {task_id}: waiting for its functions to finish compiling...", flush=True)
+                carry = compiled[task_id].init_seeds(k_task, agents)
             done_epochs = int(np.asarray(carry.epoch)[0])
             global_epoch = first_epoch + done_epochs
             env_steps = sum(h["env_steps_delta"] for h in history)
             updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
             skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
-            if task_id in compiled and task_id != min(compiled) and not compiled[task_id].ready():
-                print(f"task {task_id}: waiting for its epoch function to finish compiling...", flush=True)
             epoch_fn = compiled[task_id].get() if task_id in compiled else None
             for epoch in range(done_epochs, task.epochs):
                 t0 = time.perf_counter()

@@ -185,6 +185,7 @@ def abstract_seeds(task: Task, agents: td3.TD3State | None = None) -> Carry:
     return sharding.abstract(jax.eval_shape(task.init_fn, *abstract_init_inputs(task, agents)), task.mesh)
 
 
-def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None) -> Carry:
-    """The vmapped carry of all seeds (leading axis = seed), split over `task.mesh` (`sharding.carry_shardings`)."""
-    return task.init_fn(jax.random.split(key, task.cfg.train.seeds), agents)
+def init_seeds(task: Task, key: jax.Array, agents: td3.TD3State | None = None, init_fn=None) -> Carry:
+    """The vmapped carry of all seeds (leading axis = seed), split over `task.mesh` (`sharding.carry_shardings`);
+    init_fn: `task.init_fn` compiled ahead of time, where it was."""
+    return (init_fn or task.init_fn)(jax.random.split(key, task.cfg.train.seeds), agents)
