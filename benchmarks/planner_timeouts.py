@@ -50,7 +50,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--envs", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--spin-weight", type=float, default=planner.SPIN_WEIGHT)
+    p.add_argument("--spin-weight", type=float, default=planner.DETOUR["spin_weight"])
     a = p.parse_args()
     cfg = config_lib.PRESETS["paper"]
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)

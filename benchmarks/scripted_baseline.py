@@ -90,17 +90,17 @@ def main():
     p.add_argument("--task", type=int, default=2, choices=(1, 2))
     p.add_argument("--envs", type=int, default=64)
     p.add_argument("--policy", default="straight", choices=("straight", "detour"))
-    p.add_argument("--gain", type=float, default=planner.GAIN, help="1/s")
-    p.add_argument("--margin", type=float, default=planner.MARGIN,
+    p.add_argument("--gain", type=float, help="1/s (default: planner.GAIN for the straight line, the detour's own)")
+    p.add_argument("--margin", type=float, default=planner.DETOUR["margin"],
                    help="detour: waypoint standoff and box clearance (m)")
-    p.add_argument("--link-push", type=float, default=planner.LINK_PUSH,
+    p.add_argument("--link-push", type=float, default=planner.DETOUR["link_push"],
                    help="detour: push of the arm point nearest the box out of it, in units of the ee speed")
-    p.add_argument("--turn", type=float, default=planner.TURN,
+    p.add_argument("--turn", type=float, default=planner.DETOUR["turn"],
                    help="detour: gain (1/s) turning the tool axis toward the box's nearest point (0: no rotation)")
-    p.add_argument("--barrier", type=float, default=planner.BARRIER,
+    p.add_argument("--barrier", type=float, default=planner.DETOUR["barrier"],
                    help="detour: rate (1/s) of the arm's barrier on the box (0: off)")
-    p.add_argument("--safe", type=float, default=planner.SAFE, help="detour: the barrier's clearance (m)")
-    p.add_argument("--spin-weight", type=float, default=planner.SPIN_WEIGHT,
+    p.add_argument("--safe", type=float, default=planner.DETOUR["safe"], help="detour: the barrier's clearance (m)")
+    p.add_argument("--spin-weight", type=float, default=planner.DETOUR["spin_weight"],
                    help="detour: weight of the spin's change against the velocity's in the barrier's least squares")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
@@ -140,6 +140,8 @@ def main():
     if a.policy == "detour" and a.task != 2:
         p.error("--policy detour needs --task 2 (task 1 has no box)")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
+    if a.gain is None:
+        a.gain = planner.GAIN if a.policy == "straight" else planner.DETOUR["gain"]
     if a.policy == "straight":
         policy = planner.straight_line(env, a.gain)
     else:

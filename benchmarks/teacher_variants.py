@@ -1,6 +1,6 @@
 """How far does the detour's family reach? The first task-2 episode of each env (the paper preset's scenes, the keys
 of benchmarks/scripted_baseline.py) run under K settings of `planner.detour` at once: the package's own, then K - 1
-drawn log-uniformly within the ranges of RANGES (the barrier's rate stays `planner.BARRIER`). Per scene, the
+drawn log-uniformly within the ranges of RANGES (the barrier's rate stays the package's). Per scene, the
 best of the K ("best of K": captured if any setting captured, else timed out if any did not collide, else
 collided) is what a teacher that may try every setting from the episode's start, in the simulator, and keep the
 best would reach; a few settings chosen greedily on the even scenes and scored on the odd ones say how many it
@@ -38,8 +38,6 @@ from mjx_debris import planner
 RANGES = {"gain": (1.2, 3.5), "margin": (0.06, 0.22), "link_push": (0.5, 4.0), "turn": (0.3, 3.0),
           "safe": (0.06, 0.14), "spin_weight": (0.02, 0.5)}
 NAMES = ("gain",) + tuple(name for name in DETOUR_FLAGS if name != "barrier")
-DEFAULTS = {"gain": planner.GAIN, "margin": planner.MARGIN, "link_push": planner.LINK_PUSH, "turn": planner.TURN,
-            "safe": planner.SAFE, "spin_weight": planner.SPIN_WEIGHT}
 
 
 def draw_settings(count: int, seed: int) -> np.ndarray:
@@ -47,12 +45,12 @@ def draw_settings(count: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     low, high = (np.log([RANGES[n][i] for n in NAMES]) for i in (0, 1))
     drawn = np.exp(rng.uniform(low, high, size=(count - 1, len(NAMES))))
-    return np.concatenate([np.array([[DEFAULTS[n] for n in NAMES]]), drawn]).astype(np.float32)
+    return np.concatenate([np.array([[planner.DETOUR[n] for n in NAMES]]), drawn]).astype(np.float32)
 
 
 def act(env: E.Env, state: E.State, row: jnp.ndarray) -> jnp.ndarray:
     """The detour's action with the setting `row` (NAMES' order)."""
-    return planner.detour(env, barrier=planner.BARRIER, **dict(zip(NAMES, row)))(state)
+    return planner.detour(env, **dict(zip(NAMES, row)))(state)
 
 
 def settings_outcomes(env: E.Env, keys, settings: np.ndarray, gamma: float, chunk: int):

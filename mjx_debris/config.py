@@ -92,7 +92,7 @@ SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x che
                      task1_episodes=480, task2_episodes=128, warmup_epochs=2, checkpoint_every=20),
 )
 GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py), not in the paper; RESULTS.md, "The
-    # CPU analog's task-2 recipe at scale": 59% success, 17% debris collisions without noise on an H200, against 4%
+    # guided recipe with the new detour": 76% success, 15% debris collisions in training on an H200, against 4%
     env=EnvConfig(k_o4=100.0),  # a collision costs 10x the paper's k_o4
     td3=TD3Config(imitation_weight=2.0, imitate_planner=True),  # the planner's action on the actor's own states
     train=LoopConfig(task2_demo_epochs=40, task2_episodes=4000),  # 40 epochs of its demonstrations, then the actor

@@ -32,9 +32,14 @@ from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import tasks
 
-GAIN, MARGIN, LINK_PUSH, TURN = 2.0, 0.12, 2.0, 1.0  # 1/s, m, ee speeds, 1/s: the settings measured in RESULTS.md
-BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the arm's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
-SPIN_WEIGHT = 0.1  # the barrier changes the spin (rad/s) at this weight against the velocity (m/s), see RESULTS.md
+GAIN = 2.0  # 1/s: the straight line's
+BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the shield's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
+SPIN_WEIGHT = 0.1  # the shield's barrier changes the spin (rad/s) at this weight against the velocity (m/s)
+# The detour's settings (1/s, m, ee speeds, 1/s, 1/s, m, -): of 64 drawn, the best on seed 0's 256 first task-2
+# scenes, and on seed 1's, held out, 0.805 success against 0.648 for its earlier ones (gain 2, margin 0.12,
+# link_push 2, turn 1 and the shield's barrier): RESULTS.md, "The detour's family".
+DETOUR = {"gain": 3.3, "margin": 0.0707, "link_push": 3.02, "turn": 0.344, "barrier": BARRIER, "safe": 0.0828,
+          "spin_weight": 0.0798}
 SWEEPS = 100  # passes of Hildreth's method over the barrier's constraints
 
 
@@ -126,8 +131,9 @@ def shield(env: E.Env, barrier: float = BARRIER, safe: float = SAFE, spin_weight
     return filter_action
 
 
-def detour(env: E.Env, gain: float = GAIN, margin: float = MARGIN, link_push: float = LINK_PUSH, turn: float = TURN,
-           barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT):
+def detour(env: E.Env, gain: float = DETOUR["gain"], margin: float = DETOUR["margin"],
+           link_push: float = DETOUR["link_push"], turn: float = DETOUR["turn"], barrier: float = DETOUR["barrier"],
+           safe: float = DETOUR["safe"], spin_weight: float = DETOUR["spin_weight"]):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal

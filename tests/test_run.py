@@ -136,6 +136,7 @@ def test_teacher_variants_take_the_best_setting_of_each_scene():
     collided; the greedy picks take the setting with most new captures first; the drawn settings start with the
     package's and stay in their ranges."""
     from benchmarks import teacher_variants as tv
+    from mjx_debris import planner
 
     success = np.array([[1, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 0]], bool)
     collided = np.array([[0, 0, 1, 1], [1, 1, 0, 1], [0, 1, 0, 0]], bool)
@@ -145,7 +146,7 @@ def test_teacher_variants_take_the_best_setting_of_each_scene():
     assert tv.greedy_picks(success, 3)[:2] == [0, 1]
     settings = tv.draw_settings(50, seed=1)
     assert settings.shape == (50, len(tv.NAMES))
-    assert list(settings[0]) == pytest.approx([tv.DEFAULTS[n] for n in tv.NAMES])
+    assert list(settings[0]) == pytest.approx([planner.DETOUR[n] for n in tv.NAMES])
     for j, name in enumerate(tv.NAMES):
         low, high = tv.RANGES[name]
         assert np.all((settings[1:, j] >= low * (1 - 1e-6)) & (settings[1:, j] <= high * (1 + 1e-6))), name
