@@ -1,6 +1,6 @@
 """Where the detour planner's timeouts stand: the first episode of each env traced step by step (task 2, the
 paper preset's scenes), the timeouts summarised: distance and its progress, the link point nearest the box, how much
-of the action the barrier leaves, manipulability.
+of the action the barrier leaves, manipulability, the capture point's distance from the shoulder.
 
 Usage: python -m benchmarks.planner_timeouts [--envs 256] [--seed 0] [--spin-weight 0.1]
 """
@@ -24,7 +24,7 @@ from mjx_debris import tasks
 def traces(env: E.Env, act, nominal, keys) -> dict:
     """Per env and step: ee distance, the ee's and the nearest link point's box
     clearances and that point's index, the linear action's norm from `act` and from `nominal` (no barrier),
-    manipulability, and the end flags."""
+    manipulability, the end flags, and the capture point's distance from the shoulder."""
     half = env.cfg.task.box_half_size
 
     def one(key):
@@ -39,7 +39,7 @@ def traces(env: E.Env, act, nominal, keys) -> dict:
                          "link_min": clear.min(), "link_arg": jnp.argmin(clear), "a": jnp.linalg.norm(action[:3]),
                          "a0": jnp.linalg.norm(nominal(state)[:3]), "lam": new.metrics["manipulability"],
                          "done": new.terminated | new.truncated, "truncated": new.truncated,
-                         "success": new.final["success"]}
+                         "success": new.final["success"], "reach": jnp.linalg.norm(t.capture_pos - env.shoulder)}
 
         return jax.lax.scan(step, env.reset(key), None, length=env.cfg.episode_steps)[1]
 
@@ -68,6 +68,8 @@ def main():
           f"{pct(r['dist'][t, -31] - r['dist'][t, -1])} m")
     nearest = np.bincount(r["link_arg"][t, -1], minlength=21).tolist()
     print(f"  nearest link point at the end (eq. (33) order): {nearest}")
+    print(f"  the capture point's distance from the shoulder: {pct(r['reach'][t, 0])} m, in the successes "
+          f"{pct(r['reach'][envs[success], 0])} m")
     for name, group in (("nearest point the last one", t[r["link_arg"][t, -1] == 20]),
                         ("nearest point another one", t[r["link_arg"][t, -1] != 20])):
         if len(group):

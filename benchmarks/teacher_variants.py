@@ -14,7 +14,7 @@ a collision last).
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
 Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
-       [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K] [--select-only]
+       [--range NAME LOW HIGH ...] [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K] [--select-only]
 """
 
 import argparse
@@ -40,10 +40,10 @@ RANGES = {"gain": (1.2, 3.5), "margin": (0.06, 0.22), "link_push": (0.5, 4.0), "
 NAMES = ("gain",) + tuple(name for name in DETOUR_FLAGS if name != "barrier")
 
 
-def draw_settings(count: int, seed: int) -> np.ndarray:
-    """(count, len(NAMES)) detour settings: the package's defaults first, then log-uniform draws within RANGES."""
+def draw_settings(count: int, seed: int, ranges: dict = RANGES) -> np.ndarray:
+    """(count, len(NAMES)) detour settings: the package's defaults first, then log-uniform draws within `ranges`."""
     rng = np.random.default_rng(seed)
-    low, high = (np.log([RANGES[n][i] for n in NAMES]) for i in (0, 1))
+    low, high = (np.log([ranges[n][i] for n in NAMES]) for i in (0, 1))
     drawn = np.exp(rng.uniform(low, high, size=(count - 1, len(NAMES))))
     return np.concatenate([np.array([[planner.DETOUR[n] for n in NAMES]]), drawn]).astype(np.float32)
 
@@ -136,6 +136,8 @@ def main():
     p.add_argument("--seed", type=int, default=0, help="the env keys (scripted_baseline's --seed)")
     p.add_argument("--variants", type=int, default=64, help="K, the package's setting included")
     p.add_argument("--variant-seed", type=int, default=0)
+    p.add_argument("--range", nargs=3, action="append", default=[], metavar=("NAME", "LOW", "HIGH"),
+                   help=f"replaces RANGES[NAME] for the draws (repeatable; NAME one of {', '.join(NAMES)})")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--save", help="npz file for the per-scene outcomes")
     p.add_argument("--chunk", type=int, help="settings per compiled call (default: all at once)")
@@ -147,6 +149,16 @@ def main():
     a = p.parse_args()
     if a.variants < 1 or a.envs < 2 or (a.chunk is not None and a.chunk < 1):
         p.error("--variants and --chunk need at least 1, --envs at least 2")
+    ranges = dict(RANGES)
+    for name, low, high in a.range:
+        if name not in RANGES:
+            p.error(f"--range {name}: not a detour setting ({', '.join(NAMES)})")
+        try:
+            ranges[name] = (float(low), float(high))
+        except ValueError:
+            p.error(f"--range {name} {low} {high}: LOW and HIGH must be numbers")
+        if not 0 < ranges[name][0] <= ranges[name][1]:
+            p.error(f"--range {name} {low} {high}: needs 0 < LOW <= HIGH (the draws are log-uniform)")
     if a.select_only and a.select_every is None:
         p.error("--select-only needs --select-every")
     if a.select_every is not None and (a.select_every < 1 or a.horizon < 1 or not 1 <= a.select <= a.variants):
@@ -158,7 +170,7 @@ def main():
         p.error("; ".join(problems))
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
-    settings = draw_settings(a.variants, a.variant_seed)
+    settings = draw_settings(a.variants, a.variant_seed, ranges)
     union = greedy = seconds = None
     rows, arrays = [], {"settings": settings, "names": np.array(NAMES)}
     if not a.select_only:
@@ -207,7 +219,8 @@ def main():
     if a.save:
         np.savez(a.save, **arrays)
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "variants": a.variants,
-                      "variant_seed": a.variant_seed, "episode_steps": cfg.env.episode_steps, "seconds": seconds,
+                      "variant_seed": a.variant_seed, "ranges": ranges, "episode_steps": cfg.env.episode_steps,
+                      "seconds": seconds,
                       "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy, "selected": selected}))
 
 

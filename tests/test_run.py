@@ -134,7 +134,7 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
 def test_teacher_variants_take_the_best_setting_of_each_scene():
     """Best of K over 4 scenes: a capture by any setting counts, a scene counts as collided only when every setting
     collided; the greedy picks take the setting with most new captures first; the drawn settings start with the
-    package's and stay in their ranges."""
+    package's and stay in their ranges, the default ones or those given."""
     from benchmarks import teacher_variants as tv
     from mjx_debris import planner
 
@@ -147,9 +147,11 @@ def test_teacher_variants_take_the_best_setting_of_each_scene():
     settings = tv.draw_settings(50, seed=1)
     assert settings.shape == (50, len(tv.NAMES))
     assert list(settings[0]) == pytest.approx([planner.DETOUR[n] for n in tv.NAMES])
-    for j, name in enumerate(tv.NAMES):
-        low, high = tv.RANGES[name]
-        assert np.all((settings[1:, j] >= low * (1 - 1e-6)) & (settings[1:, j] <= high * (1 + 1e-6))), name
+    narrowed = {**tv.RANGES, "gain": (4.0, 5.0)}  # --range gain 4 5
+    for ranges, drawn in ((tv.RANGES, settings), (narrowed, tv.draw_settings(50, seed=1, ranges=narrowed))):
+        for j, name in enumerate(tv.NAMES):
+            low, high = ranges[name]
+            assert np.all((drawn[1:, j] >= low * (1 - 1e-6)) & (drawn[1:, j] <= high * (1 + 1e-6))), name
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
