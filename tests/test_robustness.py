@@ -62,7 +62,7 @@ def shared_task(tiny, monkeypatch):
         return tiny.task if task_id == 1 else None  # task 2 is never reached
 
     class Precompiled:
-        """run.CompileAhead without compiling: the module's compiled task-1 epoch."""
+        """run.CompileAhead without compiling: the module's compiled task-1 epoch and init."""
 
         def __init__(self, task, after=None):
             self.task = task
@@ -73,6 +73,9 @@ def shared_task(tiny, monkeypatch):
         def get(self):
             assert self.task is tiny.task, "these runs must stop in task 1"
             return tiny.task.epoch_fn
+
+        def init_seeds(self, key, agents):
+            return training.init_seeds(self.task, key, agents)  # the module's compiled init (patched below)
 
     monkeypatch.setattr(training, "Task", task)
     monkeypatch.setattr(run, "CompileAhead", Precompiled)
