@@ -14,7 +14,8 @@ a collision last).
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
 Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
-       [--range NAME LOW HIGH ...] [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H] [--select K] [--select-only]
+       [--range NAME LOW HIGH ...] [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H]
+       [--select K] [--select-only]
 """
 
 import argparse
@@ -220,8 +221,8 @@ def main():
         np.savez(a.save, **arrays)
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "variants": a.variants,
                       "variant_seed": a.variant_seed, "ranges": ranges, "episode_steps": cfg.env.episode_steps,
-                      "seconds": seconds,
-                      "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy, "selected": selected}))
+                      "seconds": seconds, "settings": rows, "best_of": union, "greedy_on_even_scored_on_odd": greedy,
+                      "selected": selected}))
 
 
 if __name__ == "__main__":
