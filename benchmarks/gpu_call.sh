@@ -32,23 +32,27 @@
 #   guided:  `python train.py --preset guided`, the CPU analog's task-2 recipe (40 demo epochs of the detour, its
 #            labels on every row at BETA 2, k_o4 = 100, 4,000 task-2 episodes: 157 epochs): what it reaches at scale
 #            (about 400 s on an H200 from a cold cache, so eval.py does not fit in the same call)
-#   guided-eval: eval.py on the guided run's last checkpoint, without and with the shield (128 episodes a seed,
-#            half the limit each; 140-160 s each on an H200): the next call on the machine that ran `guided`
+#   guided-beyond: the same with --env.task.box-beyond-ee (the debris out in front of the arm, not between its links
+#            and the spacecraft: the scenes where the detour alone captures 90-91%) and 512 placement candidates (with
+#            128, 1.2% of such resets find no valid placement), in /tmp/guided-beyond
+#   guided-eval: eval.py on the last checkpoint of the newer of /tmp/guided and /tmp/guided-beyond, without and with
+#            the shield (128 episodes a seed, half the limit each; 140-160 s each on an H200): the next call on the
+#            machine that ran `guided` or `guided-beyond`
 #   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
-# The part's log (for default, seed1, scaled and guided also the run's metrics.csv, summary.json, time_to_solve.png and
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
+# The part's log (for default, seed1, scaled, guided and guided-beyond also the run's metrics.csv, summary.json, time_to_solve.png and
 # task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|variants|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-eval|variants|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-eval, variants or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-eval, variants or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -107,10 +111,13 @@ case $part in
                     --piece epoch --task $task --top 40 --calls 1
                 done >"$out/epochkernels.log" 2>&1 ;;
   guided) timeout "$limit" python train.py --preset guided --out /tmp/guided --force >"$out/guided.log" 2>&1 ;;
-  guided-eval) [ -d /tmp/guided/checkpoints ] || { echo "guided-eval: no /tmp/guided here (run the guided part first, on this machine)"; exit 2; }
+  guided-beyond) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
+                   --out /tmp/guided-beyond --force >"$out/guided-beyond.log" 2>&1 ;;
+  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-beyond 2>/dev/null | head -1)
+               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no /tmp/guided or /tmp/guided-beyond here (run the guided or guided-beyond part first, on this machine)"; exit 2; }
                for shield in "" --shield; do
-                 echo "== eval.py /tmp/guided --episodes 128 $shield"
-                 timeout $((limit / 2)) python eval.py /tmp/guided --episodes 128 $shield
+                 echo "== eval.py $run --episodes 128 $shield"
+                 timeout $((limit / 2)) python eval.py "$run" --episodes 128 $shield
                done >"$out/guided-eval.log" 2>&1 ;;
   variants) { timeout $((limit * 2 / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 0 --variants 64 \
                 --select-every 10 --horizon 40 --select 16 --save "$out/variants_seed0.npz"
@@ -137,7 +144,7 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+  default|seed1|scaled|guided|guided-beyond) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
                                  cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
                                done ;;
 esac

@@ -14,13 +14,15 @@ barrier_action`, rate `barrier` > 0). The twist carries 6 of the 7 joint rates: 
 resolves it by its J^+ and nullspace term, so the plan's self-motion is not followed unless `--internal-rate`
 commands it too (the env action's 7th entry). With `--handover`, the detour planner (`planner.detour`) steers the
 ee from where it is once the path's time is up, and from the start where no path was found; with `--replan-at`, a
-second path is planned from the state reached at that step and tracked before the handover.
+second path is planned from the state reached at that step and tracked before the handover; with `--replan-every`,
+a path is planned again every so many steps, warm-started from the current one (a receding horizon).
 
 Prints how many paths were found and the episodes' outcomes split by that (with `--trace`, the joint error to the
 path and its part along the self-motion); last, one JSON line.
 Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
        [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K] [--internal-rate]
-       [--trace] [--handover] [--replan-at STEP] [--replan-waypoints 4]
+       [--trace] [--handover] [--replan-at STEP | --replan-every STEPS] [--replan-waypoints 4]
+       [--replan-iters N] [--replan-starts N] [--barrier-safe M] [--save FILE]
 """
 
 import argparse
@@ -83,19 +85,33 @@ def path_planner(env: E.Env, waypoints: int, iters: int, starts: int, safe: floa
         miss = jnp.linalg.norm(arm_geometry(env, scene, path[-1])[0] - scene["capture"])
         return (miss <= tolerance) & (jnp.min(gap) > env.cfg.k_o5), miss
 
-    def plan(state, key):
+    def plan(state, key, guess=None):
         scene, phi0 = scene_of(env, state), state.data.qpos[robot.idx.arm_qpos]
         ends = jnp.concatenate([phi0[None], jax.random.uniform(key, (starts - 1, phi0.size), minval=lower,
                                                                 maxval=upper)])
         fraction = (jnp.arange(1, waypoints + 1) / waypoints)[:, None]
-        frees = jax.vmap(lambda end: descend(scene, state.task, phi0 + fraction * (end - phi0)))(ends)
+        guesses = jax.vmap(lambda end: phi0 + fraction * (end - phi0))(ends)
+        if guess is not None:  # the warm start replaces the first guess (staying at the start), and wins when found
+            guesses = guesses.at[0].set(guess)
+        frees = jax.vmap(lambda free: descend(scene, state.task, free))(guesses)
         paths = jax.vmap(lambda free: jnp.concatenate([phi0[None], free]))(frees)
         found, miss = jax.vmap(lambda path: verdict(scene, path))(paths)
         length = jnp.where(found, jnp.sum(jnp.diff(paths, axis=1) ** 2, axis=(1, 2)), jnp.inf)
         best = jnp.where(found.any(), jnp.argmin(length), jnp.argmin(miss))
+        if guess is not None:
+            best = jnp.where(found[0], 0, best)
         return found[best], paths[best], miss[best]
 
     return plan
+
+
+def path_at(path: jnp.ndarray, u, period: float) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """The path's angles at u segments from its start (clipped to its ends), and their rate at `period` s a segment."""
+    u = jnp.clip(u, 0.0, path.shape[0] - 1.0)
+    i = jnp.floor(u).astype(jnp.int32)
+    j = jnp.minimum(i + 1, path.shape[0] - 1)
+    rate = jnp.where(u < path.shape[0] - 1, (path[j] - path[i]) / period, 0.0)
+    return path[i] + (u - i) * (path[j] - path[i]), rate
 
 
 def path_reference(env: E.Env, segment_steps: int):
@@ -104,17 +120,13 @@ def path_reference(env: E.Env, segment_steps: int):
     period = segment_steps * env.cfg.control_period
 
     def reference(state: E.State, path: jnp.ndarray, start) -> tuple[jnp.ndarray, jnp.ndarray]:
-        u = jnp.clip((state.episode_length + 1 - start) / segment_steps, 0.0, path.shape[0] - 1.0)
-        i = jnp.floor(u).astype(jnp.int32)
-        j = jnp.minimum(i + 1, path.shape[0] - 1)
-        rate = jnp.where(u < path.shape[0] - 1, (path[j] - path[i]) / period, 0.0)
-        return path[i] + (u - i) * (path[j] - path[i]), rate
+        return path_at(path, (state.episode_length + 1 - start) / segment_steps, period)
 
     return reference
 
 
 def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, internal: bool = False,
-                 handover: bool = False):
+                 handover: bool = False, safe: float = planner.SAFE):
     """act(state, (path, found, start)) -> action for one env: the twist that tracks the path in time from agent step
     `start` on (module docstring); with `internal`, a 7th entry: the joint rate's part along the null vector Z
     (eq. 15) as the internal motion rate; with `handover`, the detour planner's action (`planner.detour`, internal
@@ -131,7 +143,7 @@ def path_tracker(env: E.Env, segment_steps: int, gain: float, barrier: float, in
         twist = jac @ joint_rate
         frames = K.forward_kinematics(robot, state.data.qpos)
         clear, out = planner.link_clearances(env, state, frames)
-        action = planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, planner.SAFE,
+        action = planner.barrier_action(env, state, frames, clear, out, twist[:3], twist[3:], barrier, safe,
                                         planner.SPIN_WEIGHT)
         internal_rate = C.null_vector(jac) @ joint_rate
         if handover:
@@ -157,6 +169,38 @@ def replanned_episodes(env: E.Env, act, replan, replan_at: int, gamma: float, ke
         carry, tail = first_episode_steps(env, lambda s: act(s, second), carry, env.cfg.episode_steps - replan_at,
                                           gamma)
         return head[0] + tail[0], head[1] + tail[1], carry[2], live, found
+
+    return jax.jit(jax.vmap(one))(keys, plans, plan_keys)
+
+
+def receding_episodes(env: E.Env, act, replan, every: int, segment_steps: int, waypoints: int, gamma: float, keys,
+                      plans, plan_keys):
+    """scripted_baseline.first_episodes' success, collided and closest distance with the policy act(state, plan),
+    where each env's plan is its row of `plans` until agent step `every`, and from then on every `every` steps
+    replan(state, key, guess)'s path from the state reached, warm-started from where the current path would have
+    the arm at the new path's `waypoints` times (the new path padded with its end to the first's length), kept where
+    it finds no path; also how many replans found one."""
+    period = segment_steps * env.cfg.control_period
+    replans = (env.cfg.episode_steps - 1) // every
+
+    def one(key, plan, plan_key):
+        carry, record = first_episode_steps(env, lambda s: act(s, plan), episode_start(env, key), every, gamma)
+
+        def segment(c, k):
+            carry, plan, record, refound = c
+            state = carry[0]
+            now = state.episode_length
+            ahead = (now + segment_steps * jnp.arange(1, waypoints + 1) - plan[2]) / segment_steps
+            guess = jax.vmap(lambda u: path_at(plan[0], u, period)[0])(ahead)
+            found, path, _ = replan(state, k, guess)
+            path = jnp.concatenate([path, jnp.repeat(path[-1:], plan[0].shape[0] - path.shape[0], axis=0)])
+            plan = jax.tree.map(lambda new, old: jnp.where(found, new, old), (path, found, now), plan)
+            carry, more = first_episode_steps(env, lambda s: act(s, plan), carry, every, gamma)
+            return (carry, plan, tuple(a + b for a, b in zip(record, more)), refound + found), None
+
+        k = jax.random.split(plan_key, replans)
+        (carry, _, record, refound), _ = jax.lax.scan(segment, (carry, plan, record, jnp.int32(0)), k)
+        return record[0], record[1], carry[2], refound
 
     return jax.jit(jax.vmap(one))(keys, plans, plan_keys)
 
@@ -201,6 +245,8 @@ def main():
     p.add_argument("--segment-steps", type=int, default=8, help="agent steps per segment of the path")
     p.add_argument("--gain", type=float, default=2.0, help="1/s, on the angle error to the reference")
     p.add_argument("--barrier", type=float, default=planner.BARRIER, help="the detour's barrier rate (1/s, > 0)")
+    p.add_argument("--barrier-safe", type=float, default=planner.SAFE,
+                   help="the clearance (m) the tracker's barrier holds the link points at")
     p.add_argument("--k-lambda", type=float, help="replaces controller.k_lambda, the nullspace gain of eq. (16)")
     p.add_argument("--internal-rate", action="store_true",
                    help="also command the path's self-motion (the env action's 7th entry, the internal motion rate)")
@@ -211,7 +257,15 @@ def main():
     p.add_argument("--replan-at", type=int, metavar="STEP",
                    help="with --handover: at this agent step, plan again from the state reached (where the first "
                         "episode is still on), track that path, then hand over")
-    p.add_argument("--replan-waypoints", type=int, default=4, help="waypoints of the path planned at --replan-at")
+    p.add_argument("--replan-waypoints", type=int, default=4,
+                   help="waypoints of the path planned at --replan-at or --replan-every")
+    p.add_argument("--replan-every", type=int, metavar="STEPS",
+                   help="with --handover: plan again every STEPS agent steps from the state reached, warm-started "
+                        "from the current path, and track that path (kept where none is found)")
+    p.add_argument("--save", help="npz file for the per-scene outcomes (success, collided, found)")
+    p.add_argument("--replan-iters", type=int, help="Adam steps per initial guess of the replans (default: --iters)")
+    p.add_argument("--replan-starts", type=int, help="initial guesses of the replans, the warm start first "
+                                                     "(default: --starts)")
     a = p.parse_args()
     if not a.barrier > 0:
         p.error(f"--barrier {a.barrier}: must be > 0")
@@ -225,6 +279,15 @@ def main():
     steps = env.cfg.episode_steps
     if a.replan_at is not None and not (a.handover and not a.trace and 0 < a.replan_at < steps):
         p.error(f"--replan-at {a.replan_at}: needs --handover, no --trace, and a step in 1..{steps - 1} of the episode")
+    if a.replan_every is not None and not (a.handover and not a.trace and a.replan_at is None
+                                           and 0 < a.replan_every < steps):
+        p.error(f"--replan-every {a.replan_every}: needs --handover, no --trace or --replan-at, and 1..{steps - 1} "
+                f"steps")
+    for name in ("replan_iters", "replan_starts"):
+        if (value := getattr(a, name)) is not None and not value >= 1:
+            p.error(f"--{name.replace('_', '-')} {value}: must be >= 1")
+    if not a.barrier_safe > 0:
+        p.error(f"--barrier-safe {a.barrier_safe}: must be > 0")
     if not a.replan_waypoints >= 1:
         p.error(f"--replan-waypoints {a.replan_waypoints}: must be >= 1")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
@@ -234,16 +297,22 @@ def main():
     found, paths, _ = jax.block_until_ready(jax.jit(jax.vmap(plan))(jax.jit(jax.vmap(env.reset))(keys), plan_keys))
     seconds = time.perf_counter() - t0
     found = np.asarray(found)
-    tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate, a.handover)
+    tracker = path_tracker(env, a.segment_steps, a.gain, a.barrier, a.internal_rate, a.handover, a.barrier_safe)
     first_plans = (paths, found, jnp.zeros(a.envs, jnp.int32))
-    if a.replan_at is None:
+    replan_keys = jax.random.split(jax.random.PRNGKey(a.seed + 2), a.envs)
+    if a.replan_every is not None:
+        replan = path_planner(env, a.replan_waypoints, a.replan_iters or a.iters, a.replan_starts or a.starts,
+                              a.safe, a.tolerance)
+        success, collided, closest, refound = (np.asarray(x) for x in receding_episodes(
+            env, tracker, replan, a.replan_every, a.segment_steps, a.replan_waypoints, cfg.td3.gamma, keys,
+            first_plans, replan_keys))
+    elif a.replan_at is None:
         success, collided, _, closest = (np.asarray(x) for x in first_episodes(
             env, tracker, keys, cfg.td3.gamma, plans=first_plans)[:4])
     else:
         replan = path_planner(env, a.replan_waypoints, a.iters, a.starts, a.safe, a.tolerance)
         success, collided, closest, live, refound = (np.asarray(x) for x in replanned_episodes(
-            env, tracker, replan, a.replan_at, cfg.td3.gamma, keys, first_plans,
-            jax.random.split(jax.random.PRNGKey(a.seed + 2), a.envs)))
+            env, tracker, replan, a.replan_at, cfg.td3.gamma, keys, first_plans, replan_keys))
     outcome = np.where(success, "success", np.where(collided, "collision", "timeout"))
     rates = {o: round(float(np.mean(outcome == o)), 3) for o in ("success", "collision", "timeout")}
     table = {f: {o: int(np.sum((found == f) & (outcome == o))) for o in rates} for f in (True, False)}
@@ -260,6 +329,9 @@ def main():
         for f in (True, False):
             print(f"    {'with' if f else 'without'} a second path: " + ", ".join(
                 f"{o} {int(np.sum(live & (refound == f) & (outcome == o)))}" for o in rates))
+    if a.replan_every is not None:
+        print(f"  replanned every {a.replan_every} steps ({a.replan_waypoints} waypoints, warm-started): a path found "
+              f"in {refound.sum()} of {a.envs * ((steps - 1) // a.replan_every)} replans")
     timeouts = outcome == "timeout"
     if timeouts.any():
         print(f"  timeouts' closest approach to the capture point (10/50/90th percentile): "
@@ -280,11 +352,15 @@ def main():
                 print(f"    {o} ({group.sum()}): {np.median(error.max(axis=1)[group]):.3f} rad, "
                       f"share along Z {np.median(share[group]):.2f}; the ee's distance from the base model's ee "
                       f"at the end {np.median(r['model_gap'][np.arange(a.envs), last][group]):.3f} m")
+    if a.save:
+        np.savez(a.save, success=success, collided=collided, found=found)
     print(json.dumps({"device": device_name(), "envs": a.envs, "seed": a.seed, "waypoints": a.waypoints,
                       "iters": a.iters, "starts": a.starts, "safe": a.safe, "segment_steps": a.segment_steps,
-                      "gain": a.gain, "barrier": a.barrier, "k_lambda": cfg.controller.k_lambda,
-                      "internal_rate": a.internal_rate, "handover": a.handover, "replan_at": a.replan_at,
-                      "replan_waypoints": a.replan_waypoints,
+                      "gain": a.gain, "barrier": a.barrier, "barrier_safe": a.barrier_safe,
+                      "k_lambda": cfg.controller.k_lambda, "internal_rate": a.internal_rate, "handover": a.handover,
+                      "replan_at": a.replan_at,
+                      "replan_waypoints": a.replan_waypoints, "replan_every": a.replan_every,
+                      "replan_iters": a.replan_iters, "replan_starts": a.replan_starts,
                       "paths_found": int(found.sum()),
                       "planning_s": round(seconds),
                       **rates, "by_path": {str(f): row for f, row in table.items()}}))
