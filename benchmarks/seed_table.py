@@ -9,7 +9,8 @@ Prints, for the chosen epochs of the task (default: those in which every seed en
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
 N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch), or with --spans
 over each given span of epochs; then `run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs'
-episodes reached the bars, per seed).
+episodes reached the bars, per seed; the planner's demonstration epochs do not count, read from the config.json
+beside metrics.csv, else the default config's, which has none).
 With --figures DIR also train.py's PNGs of the run (`run.figures`), drawn from metrics.csv alone: for a run of
 which only metrics.csv came back from a device (E_p from the config.json beside it, else the default config's).
 Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
@@ -109,12 +110,13 @@ def main(argv=None):
         for e in chosen:
             values = np.asarray(rows[e][key], float)
             print(f"| {e} | {rows[e]['wall_seconds']:.1f} | " + " | ".join(f"{v:.2f}" for v in values) + " |")
-    print(json.dumps({"task": a.task, **run.time_to_solve(history, a.task)}))
+    saved = pathlib.Path(a.metrics_csv).with_name("config.json")  # the run's, for its demonstration epochs
+    cfg = config.from_dict(config.Config, json.loads(saved.read_text())) if saved.exists() else config.Config()
+    solved = {t: run.time_to_solve(history, t, acting_from=run.first_acting_epoch(cfg, t)) for t in (1, 2)}
+    print(json.dumps({"task": a.task, **solved[a.task]}))
     if a.figures:
-        saved = pathlib.Path(a.metrics_csv).with_name("config.json")
-        cfg = config.from_dict(config.Config, json.loads(saved.read_text())) if saved.exists() else config.Config()
         a.figures.mkdir(parents=True, exist_ok=True)
-        for path in run.figures(a.figures, cfg, history, {t: run.time_to_solve(history, t) for t in (1, 2)}):
+        for path in run.figures(a.figures, cfg, history, solved):
             print(f"figure: {path}")
 
 

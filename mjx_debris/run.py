@@ -179,16 +179,27 @@ def window_rates(history: list[dict], task: int, key: str,
     return rows[window - 1:], rates
 
 
-def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW) -> dict:
+def first_acting_epoch(cfg: Config, task: int) -> int:
+    """The task's first epoch (1-based) whose episodes the actor acts in: task 2's come after its warm-up and the
+    planner's demonstrations (train.task2_demo_epochs) where there are any; 1 otherwise."""
+    demo = cfg.train.task2_demo_epochs if task == 2 else 0
+    return cfg.train.warmup_epochs + demo + 1 if demo else 1
+
+
+def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW, acting_from: int = 1) -> dict:
     """Per seed, the first epoch of `task` at which the episodes that ended in its last `window` epochs reached
     SOLVED_SUCCESS (in task 2 also at most SOLVED_COLLISIONS): {"epoch", "episodes" (the seed's episodes of the task
-    up to then), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the last seed got there (None
-    unless all did). Training episodes, exploration noise on; the window is full from the task's epoch `window` on."""
-    rows, success = window_rates(history, task, "success_rate", window)
+    up to then, demonstrations included), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the
+    last seed got there (None unless all did). Training episodes, exploration noise on; only the epochs from
+    `acting_from` on (`first_acting_epoch`) fill the window, so a planner's demonstrations never solve a task."""
+    before = [h for h in history if h["task"] == task and h["epoch"] < acting_from]
+    acting = [h for h in history if h["task"] != task or h["epoch"] >= acting_from]
+    rows, success = window_rates(acting, task, "success_rate", window)
     solved = success >= SOLVED_SUCCESS
     if task == 2:
-        solved &= window_rates(history, task, "collision_rate", window)[1] <= SOLVED_COLLISIONS
-    ended = np.cumsum([h["episodes"] for h in history if h["task"] == task], axis=0)[window - 1:] if rows else None
+        solved &= window_rates(acting, task, "collision_rate", window)[1] <= SOLVED_COLLISIONS
+    episodes = [h["episodes"] for h in history if h["task"] == task]
+    ended = np.cumsum(episodes, axis=0)[len(before) + window - 1:] if rows else None
     seeds = []
     for seed in range(solved.shape[1]):
         first = np.flatnonzero(solved[:, seed])
@@ -383,7 +394,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     finally:
         interrupt.restore()
         mngr.close()
-    solved = {t: time_to_solve(history, t) for t in (1, 2)}
+    solved = {t: time_to_solve(history, t, acting_from=first_acting_epoch(cfg, t)) for t in (1, 2)}
     made = figures(out, cfg, history, solved)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)

@@ -167,7 +167,7 @@ def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
 
 
 def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
-    from mjx_debris import config
+    from mjx_debris import config, run
     from mjx_debris.run import figures, time_to_solve
     nan = float("nan")
     # Task 1, 2 seeds, episodes ending every 10th epoch: seed 0 passes 0.9 at epoch 20, seed 1 at epoch 30.
@@ -185,6 +185,12 @@ def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
     assert time_to_solve(history, 2) == {"seeds": [{"epoch": 10, "episodes": 40, "wall_seconds": 70.0}, None],
                                          "all_seeds_wall_seconds": None}
     assert time_to_solve(history[:5], 1) == {"seeds": [None, None], "all_seeds_wall_seconds": None}  # < 10 epochs
+    # With its first 11 epochs the planner's demonstrations (acting_from 12), task 2 counts from epoch 12 alone: its
+    # window is not yet full, so seed 0 is not solved either; from epoch 3 on, at epoch 12 after 48 episodes.
+    assert time_to_solve(history, 2, acting_from=12) == {"seeds": [None, None], "all_seeds_wall_seconds": None}
+    assert time_to_solve(history, 2, acting_from=3)["seeds"][0] == {"epoch": 12, "episodes": 48, "wall_seconds": 72.0}
+    guided = config.PRESETS["guided"]
+    assert [run.first_acting_epoch(c, t) for c in (config.Config(), guided) for t in (1, 2)] == [1, 1, 1, 43]
     made = figures(tmp_path, config.Config(), history, {t: time_to_solve(history, t) for t in (1, 2)})
     assert tmp_path / "time_to_solve.png" in made
     assert (tmp_path / "time_to_solve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
