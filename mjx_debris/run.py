@@ -192,14 +192,13 @@ def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW, act
     up to then, demonstrations included), "wall_seconds"}, None where none did; "all_seeds_wall_seconds", when the
     last seed got there (None unless all did). Training episodes, exploration noise on; only the epochs from
     `acting_from` on (`first_acting_epoch`) fill the window, so a planner's demonstrations never solve a task."""
-    before = [h for h in history if h["task"] == task and h["epoch"] < acting_from]
     acting = [h for h in history if h["task"] != task or h["epoch"] >= acting_from]
     rows, success = window_rates(acting, task, "success_rate", window)
     solved = success >= SOLVED_SUCCESS
     if task == 2:
         solved &= window_rates(acting, task, "collision_rate", window)[1] <= SOLVED_COLLISIONS
-    episodes = [h["episodes"] for h in history if h["task"] == task]
-    ended = np.cumsum(episodes, axis=0)[len(before) + window - 1:] if rows else None
+    episodes = [h["episodes"] for h in history if h["task"] == task]  # demonstrations included
+    ended = np.cumsum(episodes, axis=0)[len(episodes) - len(rows):] if rows else None
     seeds = []
     for seed in range(solved.shape[1]):
         first = np.flatnonzero(solved[:, seed])
