@@ -19,7 +19,7 @@ import jax
 import numpy as np
 
 from mjx_debris import checkpoint, model, plots, sharding, training
-from mjx_debris.config import Config
+from mjx_debris.config import Config, from_dict
 
 
 class RunError(RuntimeError):
@@ -295,6 +295,12 @@ def _stopped(problem: str, out: pathlib.Path, saved: int | None) -> RunError:
     return RunError(f"{problem}; stopped: {kept}")
 
 
+def matches_saved(saved: dict, cfg: Config) -> bool:
+    """Whether a checkpoint's JSON config is `cfg`, the fields added to Config since it was written at their defaults
+    (so that a new option, off by default, leaves older runs resumable)."""
+    return from_dict(Config, saved) == cfg
+
+
 def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = False) -> dict:
     """Run (or continue) the whole curriculum; returns the final summary. Raises RunError for user errors."""
     validate(cfg)
@@ -305,7 +311,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     history, start = [], None
     if resume:
         step, meta = checkpoint.read_meta(mngr)
-        if meta["config"] != meta_cfg:
+        if not matches_saved(meta["config"], cfg):
             raise RunError("--resume: the configuration differs from the checkpoint's; pass the same flags")
         history, start = meta["history"], (meta["task"], step)
     else:

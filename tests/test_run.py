@@ -196,6 +196,18 @@ def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
     assert (tmp_path / "time_to_solve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_a_checkpoint_written_before_a_field_existed_resumes_with_its_default():
+    from mjx_debris import checkpoint, config, run
+    cfg = config.PRESETS["guided"]
+    saved = checkpoint.config_to_json(cfg)
+    assert run.matches_saved(saved, cfg)
+    del saved["env"]["shield"]  # a run from before env.shield (default False) was added
+    assert run.matches_saved(saved, cfg)
+    assert not run.matches_saved(saved, config.Config())  # another preset
+    saved["env"]["shield"] = True
+    assert not run.matches_saved(saved, cfg)
+
+
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
     """Killed after task 2's first checkpoint, so that the resume restores a task-2 carry (buffers, envs, keys)
     and skips task 1 without compiling it."""
