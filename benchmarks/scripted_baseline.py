@@ -1,7 +1,8 @@
 """Scripted baselines: steer the ee straight at the capture point, or round the debris box, one episode per env.
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
-       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--preset paper]
+       [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--momentum M]
+       [--shield] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
        [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
        [--episode-steps N] [--by-reach]
@@ -10,6 +11,8 @@ The policies are `mjx_debris.planner`'s (its docstring says how each steers):
   blocks the straight path.
 - detour (task 2): it steers the ee only and the controller places the links, so its success rate is a lower
   bound on what the task geometry allows, not an upper one.
+With --shield (task 2) either policy's actions pass `planner.shield` first, the safety filter of `env.shield`: the
+straight line through it measures the filter under a policy that ignores the box.
 Prints the first episode of each env: success and collision rates, episode lengths, the closest approach to the
 capture point (with --by-reach, task 2: also the outcomes in quarters of the scenes by the capture point's distance
 from the shoulder, the centre of the reach ball); last, one JSON line.
@@ -102,6 +105,11 @@ def main():
     p.add_argument("--safe", type=float, default=planner.DETOUR["safe"], help="detour: the barrier's clearance (m)")
     p.add_argument("--spin-weight", type=float, default=planner.DETOUR["spin_weight"],
                    help="detour: weight of the spin's change against the velocity's in the barrier's least squares")
+    p.add_argument("--momentum", type=float,
+                   help="the barrier's bound (the detour's, default 0, and the shield's, default planner.MOMENTUM) "
+                        "rises by this times the rate at which a point nears the box now")
+    p.add_argument("--shield", action="store_true",
+                   help="task 2: the policy's actions through planner.shield (with --momentum)")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.face_angle (rad)")
@@ -145,7 +153,14 @@ def main():
     if a.policy == "straight":
         policy = planner.straight_line(env, a.gain)
     else:
-        policy = planner.detour(env, a.gain, **{name: getattr(a, name) for name in DETOUR_FLAGS})
+        policy = planner.detour(env, a.gain, **{name: getattr(a, name) for name in DETOUR_FLAGS},
+                                momentum=a.momentum or 0.0)
+    if a.shield:
+        if a.task != 2:
+            p.error("--shield needs --task 2 (task 1 has no box)")
+        unshielded = policy
+        safety = planner.shield(env, momentum=planner.MOMENTUM if a.momentum is None else a.momentum)
+        policy = lambda s: safety(s, unshielded(s))  # noqa: E731
     success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)
@@ -154,6 +169,8 @@ def main():
               "episode_steps": cfg.env.episode_steps,
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked", "box_beyond_ee")},
               **{name: getattr(a, name) if a.policy == "detour" else None for name in DETOUR_FLAGS},
+              "momentum": a.momentum,  # None: the barriers' defaults (0 for the detour, planner.MOMENTUM shielded)
+              "shield": a.shield,
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),

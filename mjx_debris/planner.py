@@ -19,9 +19,11 @@ face.
   point's box clearance c falls faster than `barrier` * (c - `safe`), the rates predicted to first order from the
   link points' Jacobians with the joints moving as J_ee^+ of eq. (7) asks (the controller's particular solution,
   base coupling included), and the action is scaled rather than clipped, which keeps the bounds of the points
-  farther than `safe`. The nullspace motion and the controller's lag are not predicted.
-- shield: that barrier alone on any policy's action, a safety filter (`EnvConfig.shield` puts it before every
-  task-2 step; `eval.py --shield`).
+  farther than `safe`. The nullspace motion and the controller's lag are not predicted; with `momentum` > 0 the
+  bound rises by `momentum` times the rate at which a point's clearance falls now (its Jacobian times the joint
+  velocities), so that a point the lagging controller still carries toward the box is commanded away.
+- shield: that barrier alone on any policy's action, with `momentum` 1, a safety filter (`EnvConfig.shield` puts
+  it before every task-2 step; `eval.py --shield`).
 """
 
 import jax
@@ -35,6 +37,7 @@ from mjx_debris import tasks
 GAIN = 2.0  # 1/s: the straight line's
 BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the shield's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
 SPIN_WEIGHT = 0.1  # the shield's barrier changes the spin (rad/s) at this weight against the velocity (m/s)
+MOMENTUM = 1.0  # the shield's bound rises by this times the rate at which a point nears the box now (RESULTS.md)
 # The detour's settings (1/s, m, ee speeds, 1/s, 1/s, m, -): of 64 drawn, the best on seed 0's 256 first task-2
 # scenes, and on seed 1's, held out, 0.805 success against 0.648 for its earlier ones (gain 2, margin 0.12,
 # link_push 2, turn 1 and the shield's barrier): RESULTS.md, "The detour's family".
@@ -86,23 +89,28 @@ def barrier_filter(u: jnp.ndarray, rows: jnp.ndarray, bounds: jnp.ndarray) -> jn
     return jax.lax.fori_loop(0, SWEEPS, sweep, (u, jnp.zeros(rows.shape[0])))[0]
 
 
-def clearance_rates(env: E.Env, d, outward: jnp.ndarray) -> jnp.ndarray:
+def clearance_rates(env: E.Env, d, outward: jnp.ndarray):
     """The rates (7 n_L, 6) per world ee twist [v; w] of the link points' box clearances, from their gradients
-    `outward` (7 n_L, 3), when the joints move as J_ee^+ of eq. (7) asks, the controller's particular solution."""
+    `outward` (7 n_L, 3), when the joints move as J_ee^+ of eq. (7) asks, the controller's particular solution; and
+    the clearances' rates now (7 n_L,), from the arm's joint velocities in `d` (the base moving with them as eqs.
+    (4)-(5) move it)."""
     jac, d_pts = arm_jacobians(env, d)
     outward = outward / jnp.maximum(jnp.linalg.norm(outward, axis=1, keepdims=True), 1e-9)
-    return jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac))
+    now = jnp.einsum("kc,kcj,j->k", outward, d_pts, d.qvel[env.robot.idx.arm_qvel])
+    return jnp.einsum("kc,kcj,js->ks", outward, d_pts, jnp.linalg.pinv(jac)), now
 
 
 def barrier_action(env: E.Env, state: E.State, frames: jnp.ndarray, link_clear: jnp.ndarray, link_out: jnp.ndarray,
-                   velocity: jnp.ndarray, spin: jnp.ndarray, barrier: float, safe: float,
-                   spin_weight: float) -> jnp.ndarray:
+                   velocity: jnp.ndarray, spin: jnp.ndarray, barrier: float, safe: float, spin_weight: float,
+                   momentum: float = 0.0) -> jnp.ndarray:
     """The action (ee frame, scaled into [-1, 1]) of the world twist [velocity; spin] filtered so that no link point's
-    clearance c (`link_clear`, gradients `link_out`) falls faster than barrier * (c - safe), to first order."""
-    rows = clearance_rates(env, state.data, link_out)
+    clearance c (`link_clear`, gradients `link_out`) falls faster than barrier * (c - safe) - momentum * r, to first
+    order, where r is the rate at which c falls now: a point the lagging controller still carries toward the box is
+    commanded away in proportion to that approach."""
+    rows, now = clearance_rates(env, state.data, link_out)
     scale = jnp.array([1.0] * 3 + [spin_weight] * 3)  # |x - u|^2 weighs the spin's change by spin_weight^2
-    twist = barrier_filter(jnp.concatenate([velocity, spin]) * scale, rows / scale,
-                           -barrier * (link_clear - safe)) / scale
+    bounds = -barrier * (link_clear - safe) + momentum * jnp.maximum(-now, 0.0)
+    twist = barrier_filter(jnp.concatenate([velocity, spin]) * scale, rows / scale, bounds) / scale
     rot = frames[-1, :3, :3]
     action = jnp.concatenate([rot.T @ twist[:3] / env.cfg.max_linear_twist,
                               rot.T @ twist[3:] / env.cfg.max_angular_twist])
@@ -117,7 +125,8 @@ def link_clearances(env: E.Env, state: E.State, frames: jnp.ndarray):
         pts, t.debris_pos, t.debris_quat, env.cfg.task.box_half_size)
 
 
-def shield(env: E.Env, barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT):
+def shield(env: E.Env, barrier: float = BARRIER, safe: float = SAFE, spin_weight: float = SPIN_WEIGHT,
+           momentum: float = MOMENTUM):
     """filter(state, action) -> action for one env: any policy's action (clipped to [-1, 1]) through the detour's
     barrier, a safety filter on the arm's clearance of the box (task 2)."""
 
@@ -126,14 +135,14 @@ def shield(env: E.Env, barrier: float = BARRIER, safe: float = SAFE, spin_weight
         rot, twist = frames[-1, :3, :3], jnp.clip(action, -1.0, 1.0) * env.twist_scale
         link_clear, link_out = link_clearances(env, state, frames)
         return barrier_action(env, state, frames, link_clear, link_out, rot @ twist[:3], rot @ twist[3:], barrier,
-                              safe, spin_weight)
+                              safe, spin_weight, momentum)
 
     return filter_action
 
 
 def detour(env: E.Env, gain: float = DETOUR["gain"], margin: float = DETOUR["margin"],
            link_push: float = DETOUR["link_push"], turn: float = DETOUR["turn"], barrier: float = DETOUR["barrier"],
-           safe: float = DETOUR["safe"], spin_weight: float = DETOUR["spin_weight"]):
+           safe: float = DETOUR["safe"], spin_weight: float = DETOUR["spin_weight"], momentum: float = 0.0):
     """act(state) -> action for one env: the task-2 planner of the module docstring."""
     half = env.cfg.task.box_half_size
     front = half[0] + env.cfg.task.capture_standoff  # capture point's height over the box centre along the normal
@@ -158,7 +167,8 @@ def detour(env: E.Env, gain: float = DETOUR["gain"], margin: float = DETOUR["mar
         velocity = velocity + push * link_out[i] / jnp.maximum(jnp.linalg.norm(link_out[i]), 1e-9)
         spin = turn * jnp.cross(ee[:3, 2], -outward)  # the tool axis toward the box, the wrist away from it
         if barrier > 0:  # no link point's clearance c falls faster than barrier * (c - safe), to first order
-            return barrier_action(env, state, frames, link_clear, link_out, velocity, spin, barrier, safe, spin_weight)
+            return barrier_action(env, state, frames, link_clear, link_out, velocity, spin, barrier, safe, spin_weight,
+                                  momentum)
         return jnp.clip(jnp.concatenate([ee[:3, :3].T @ velocity / env.cfg.max_linear_twist,
                                          ee[:3, :3].T @ spin / env.cfg.max_angular_twist]), -1.0, 1.0)
 

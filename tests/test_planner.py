@@ -1,11 +1,12 @@
 """The detour planner's barrier on the box (planner.barrier_filter, planner.clearance_rates): its quadratic program
-against SciPy's SLSQP, and the link-point Jacobians it steers with against MuJoCo's own point Jacobians of the
-free-floating system."""
+against SciPy's SLSQP, the link-point Jacobians it steers with against MuJoCo's own point Jacobians of the
+free-floating system, and the clearances' rates now against their finite difference along C MuJoCo's motion."""
 
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import scipy.optimize
 from mujoco import mjx
@@ -14,6 +15,7 @@ from mjx_debris import controller as C
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import planner
+from mjx_debris import tasks
 
 
 def test_barrier_filter_solves_the_quadratic_program():
@@ -54,3 +56,41 @@ def test_arm_jacobians_match_mujoco_point_jacobians_with_the_base_coupling(robot
         full = jacp.T
         coupled = full[:, robot.idx.base_qvel] @ j_bm + full[:, robot.idx.arm_qvel]
         np.testing.assert_allclose(point_jacs[k], coupled, atol=1e-5, err_msg=f"link point {k}")
+
+
+def test_clearance_rates_now_follow_the_motion_mujoco_integrates(robot):
+    """planner.clearance_rates' rates now (each link point's coupled Jacobian times the arm's joint velocities, what
+    the barrier's momentum term brakes) against the central difference of the box clearances along C MuJoCo's own
+    motion: the free-floating arm driven from rest at HOME for 0.5 s by joint torques (its momentum stays zero, so
+    the base moves as the coupling of eqs. (4)-(5) says), its qpos moved by -+h qvel with mj_integratePos."""
+    m, idx = robot.mj, robot.idx
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
+    d = mujoco.MjData(m)
+    d.qpos[idx.arm_qpos] = E.HOME
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    accel = np.random.default_rng(4).uniform(-3.0, 3.0, 7)  # rad/s^2 per joint, torque scaled by its inertia
+    for _ in range(int(0.5 / m.opt.timestep)):
+        mujoco.mj_fullM(m, d, full)
+        d.ctrl[:] = np.diag(full)[idx.arm_qvel] * accel
+        mujoco.mj_step(m, d)
+    mujoco.mj_forward(m, d)
+    ee = K.forward_kinematics(robot, jnp.asarray(d.qpos, jnp.float32))[-1, :3, 3]
+    quat = jnp.array([0.9, 0.1, 0.3, 0.2]) / np.sqrt(0.95)
+    box = (ee + jnp.array([0.3, 0.1, -0.15]), quat, env.cfg.task.box_half_size)
+
+    def clearances(qpos):
+        points = E.link_points(K.forward_kinematics(robot, jnp.asarray(qpos, jnp.float32))[:, :3, 3], env.cfg.n_l)
+        return jax.vmap(jax.value_and_grad(tasks.box_distance), (0, None, None, None))(points, *box)
+
+    _, outward = clearances(d.qpos)
+    _, now = jax.jit(lambda data: planner.clearance_rates(env, data, outward))(mjx.put_data(m, d))
+    h, moved = 1e-3, []
+    for sign in (1.0, -1.0):
+        qpos = d.qpos.copy()
+        mujoco.mj_integratePos(m, qpos, d.qvel, sign * h)
+        moved.append(np.asarray(clearances(qpos)[0]))
+    difference = (moved[0] - moved[1]) / (2 * h)
+    assert np.abs(difference).max() > 0.05, difference  # m/s: the points really move relative to the box
+    np.testing.assert_allclose(np.asarray(now), difference, atol=1e-3)  # measured: 4.6e-4 at most, of 0.21 m/s
+
