@@ -93,4 +93,3 @@ def test_clearance_rates_now_follow_the_motion_mujoco_integrates(robot):
     difference = (moved[0] - moved[1]) / (2 * h)
     assert np.abs(difference).max() > 0.05, difference  # m/s: the points really move relative to the box
     np.testing.assert_allclose(np.asarray(now), difference, atol=1e-3)  # measured: 4.6e-4 at most, of 0.21 m/s
-
