@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from mjx_debris import planner
 from mjx_debris.controller import ControllerConfig
 from mjx_debris.env import EnvConfig
 from mjx_debris.model import ModelConfig
@@ -31,6 +32,9 @@ class LoopConfig:
     # task-2 epochs after the warmup that act with the detour planner (mjx_debris/planner.py) plus exploration
     # noise instead of the actor: demonstrations for B and, through the episode ranking, for B_p
     task2_demo_epochs: int = 0
+    # the planner of those epochs and of td3.imitate_planner's labels (mjx_debris/planner.py, TEACHERS): "detour", or
+    # "shielded_line", the straight line through planner.shield
+    task2_teacher: str = "detour"
     checkpoint_every: int = 25  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
     seed: int = 0
@@ -44,6 +48,8 @@ class LoopConfig:
                 out.append(f"train.{name}={value}: must be an integer > 0")
         if not 0.0 <= self.max_skipped_fraction <= 1.0:
             out.append(f"train.max_skipped_fraction={self.max_skipped_fraction}: must be in [0, 1]")
+        if self.task2_teacher not in planner.TEACHERS:
+            out.append(f"train.task2_teacher={self.task2_teacher!r}: must be one of {', '.join(planner.TEACHERS)}")
         for name in ("warmup_epochs", "task2_demo_epochs"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):

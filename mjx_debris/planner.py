@@ -24,6 +24,8 @@ face.
   velocities), so that a point the lagging controller still carries toward the box is commanded away.
 - shield: that barrier alone on any policy's action, with `momentum` 1, a safety filter (`EnvConfig.shield` puts
   it before every task-2 step; `eval.py --shield`).
+- shielded_line: the straight line through the shield, a teacher that leaves the box to the filter
+  (`train.task2_teacher`).
 """
 
 import jax
@@ -173,3 +175,13 @@ def detour(env: E.Env, gain: float = DETOUR["gain"], margin: float = DETOUR["mar
                                          ee[:3, :3].T @ spin / env.cfg.max_angular_twist]), -1.0, 1.0)
 
     return act
+
+
+def shielded_line(env: E.Env):
+    """act(state) -> action for one env: the straight line at the capture point through the shield."""
+    line, safety = straight_line(env), shield(env)
+    return lambda state: safety(state, line(state))
+
+
+TEACHERS = {"detour": detour, "shielded_line": shielded_line}  # train.task2_teacher's choices
+

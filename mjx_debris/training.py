@@ -47,7 +47,8 @@ class Task:
         self.mesh = sharding.make_mesh() if mesh is None else mesh
         self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
         self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
-        self.demonstrator = planner.detour(self.env) if task == 2 else None  # acts in train.task2_demo_epochs
+        # acts in train.task2_demo_epochs and labels for td3.imitate_planner
+        self.demonstrator = planner.TEACHERS[cfg.train.task2_teacher](self.env) if task == 2 else None
         self.labelled = task == 2 and cfg.td3.imitate_planner  # transitions carry the demonstrator's action
         episodes = cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes  # per seed, all its envs
         self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))

@@ -42,6 +42,7 @@ def main_in_process(capsys, *args) -> tuple[int, str]:
     (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
     (["--num-envs", "2048"], "train.task1_episodes=1500: fewer than one episode per env (train.num_envs=2048)"),
     (["--train.task2-demo-epochs", "-1"], "train.task2_demo_epochs=-1: must be an integer >= 0"),
+    (["--train.task2-teacher", "oracle"], "train.task2_teacher='oracle': must be one of detour, shielded_line"),
     (["--env.k-c1", "-1"], "env.k_c1=-1.0: must be >= 0"),
     (["--env.zeta", "0"], "env.zeta=0.0: must be > 0"),
     (["--env.k-o5", "0"], "env.k_o5=0.0: must be > 0"),
