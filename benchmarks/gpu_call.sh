@@ -35,24 +35,26 @@
 #   guided-beyond: the same with --env.task.box-beyond-ee (the debris out in front of the arm, not between its links
 #            and the spacecraft: the scenes where the detour alone captures 90-91%) and 512 placement candidates (with
 #            128, 1.2% of such resets find no valid placement), in /tmp/guided-beyond
-#   guided-eval: eval.py on the last checkpoint of the newer of /tmp/guided and /tmp/guided-beyond, without and with
-#            the shield (128 episodes a seed, half the limit each; 140-160 s each on an H200): the next call on the
-#            machine that ran `guided` or `guided-beyond`
+#   guided-line: guided-beyond with the straight line through the shield as task 2's teacher
+#            (--train.task2-teacher shielded_line), in /tmp/guided-line
+#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-beyond and /tmp/guided-line,
+#            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200): the
+#            next call on the machine that ran `guided`, `guided-beyond` or `guided-line`
 #   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
-# The part's log (for default, seed1, scaled, guided and guided-beyond also the run's metrics.csv, summary.json, time_to_solve.png and
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
+# The part's log (for default, seed1, scaled, guided, guided-beyond and guided-line also the run's metrics.csv, summary.json, time_to_solve.png and
 # task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-eval|variants|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-eval|variants|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-eval, variants or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-eval|variants|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-eval, variants or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -113,8 +115,10 @@ case $part in
   guided) timeout "$limit" python train.py --preset guided --out /tmp/guided --force >"$out/guided.log" 2>&1 ;;
   guided-beyond) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
                    --out /tmp/guided-beyond --force >"$out/guided-beyond.log" 2>&1 ;;
-  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-beyond 2>/dev/null | head -1)
-               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no /tmp/guided or /tmp/guided-beyond here (run the guided or guided-beyond part first, on this machine)"; exit 2; }
+  guided-line) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
+                 --train.task2-teacher shielded_line --out /tmp/guided-line --force >"$out/guided-line.log" 2>&1 ;;
+  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-beyond /tmp/guided-line 2>/dev/null | head -1)
+               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no /tmp/guided, /tmp/guided-beyond or /tmp/guided-line here (run one of those parts first, on this machine)"; exit 2; }
                for shield in "" --shield; do
                  echo "== eval.py $run --episodes 128 $shield"
                  timeout $((limit / 2)) python eval.py "$run" --episodes 128 $shield
@@ -144,7 +148,7 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided|guided-beyond) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+  default|seed1|scaled|guided|guided-beyond|guided-line) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
                                  cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
                                done ;;
 esac
