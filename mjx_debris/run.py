@@ -199,6 +199,8 @@ def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW, act
         solved &= window_rates(acting, task, "collision_rate", window)[1] <= SOLVED_COLLISIONS
     episodes = [h["episodes"] for h in history if h["task"] == task]  # demonstrations included
     ended = np.cumsum(episodes, axis=0)[len(episodes) - len(rows):] if rows else None
+    if not rows:  # no acting epoch fills a window yet: every seed unsolved
+        solved = np.zeros((0, len(episodes[0]) if episodes else 0), bool)
     seeds = []
     for seed in range(solved.shape[1]):
         first = np.flatnonzero(solved[:, seed])

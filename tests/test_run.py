@@ -189,6 +189,8 @@ def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
     # window is not yet full, so seed 0 is not solved either; from epoch 3 on, at epoch 12 after 48 episodes.
     assert time_to_solve(history, 2, acting_from=12) == {"seeds": [None, None], "all_seeds_wall_seconds": None}
     assert time_to_solve(history, 2, acting_from=3)["seeds"][0] == {"epoch": 12, "episodes": 48, "wall_seconds": 72.0}
+    # Every epoch a demonstration (a run that ends inside them): each seed unsolved, none missing.
+    assert time_to_solve(history, 2, acting_from=13) == {"seeds": [None, None], "all_seeds_wall_seconds": None}
     guided = config.PRESETS["guided"]
     assert [run.first_acting_epoch(c, t) for c in (config.Config(), guided) for t in (1, 2)] == [1, 1, 1, 43]
     made = figures(tmp_path, config.Config(), history, {t: time_to_solve(history, t) for t in (1, 2)})
