@@ -184,4 +184,3 @@ def shielded_line(env: E.Env):
 
 
 TEACHERS = {"detour": detour, "shielded_line": shielded_line}  # train.task2_teacher's choices
-
