@@ -112,7 +112,7 @@ def main(argv=None):
             print(f"| {e} | {rows[e]['wall_seconds']:.1f} | " + " | ".join(f"{v:.2f}" for v in values) + " |")
     saved = pathlib.Path(a.metrics_csv).with_name("config.json")  # the run's, for its demonstration epochs
     cfg = config.from_dict(config.Config, json.loads(saved.read_text())) if saved.exists() else config.Config()
-    solved = {t: run.time_to_solve(history, t, acting_from=run.first_acting_epoch(cfg, t)) for t in (1, 2)}
+    solved = run.solve_times(cfg, history)
     print(json.dumps({"task": a.task, **solved[a.task]}))
     if a.figures:
         a.figures.mkdir(parents=True, exist_ok=True)

@@ -211,6 +211,11 @@ def time_to_solve(history: list[dict], task: int, window: int = RATE_WINDOW, act
     return {"seeds": seeds, "all_seeds_wall_seconds": max(s["wall_seconds"] for s in seeds) if every else None}
 
 
+def solve_times(cfg: Config, history: list[dict]) -> dict[int, dict]:
+    """`time_to_solve` of both tasks, each counting only its acting epochs (`first_acting_epoch`)."""
+    return {t: time_to_solve(history, t, acting_from=first_acting_epoch(cfg, t)) for t in (1, 2)}
+
+
 def device_peak_gib() -> float | None:
     """Peak bytes the first local device's allocator has held, in GiB; None where it does not say (CPU)."""
     peak = (jax.local_devices()[0].memory_stats() or {}).get("peak_bytes_in_use")
@@ -401,7 +406,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     finally:
         interrupt.restore()
         mngr.close()
-    solved = {t: time_to_solve(history, t, acting_from=first_acting_epoch(cfg, t)) for t in (1, 2)}
+    solved = solve_times(cfg, history)
     made = figures(out, cfg, history, solved)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)
