@@ -158,9 +158,7 @@ def main():
     if a.shield:
         if a.task != 2:
             p.error("--shield needs --task 2 (task 1 has no box)")
-        unshielded = policy
-        safety = planner.shield(env, momentum=planner.MOMENTUM if a.momentum is None else a.momentum)
-        policy = lambda s: safety(s, unshielded(s))  # noqa: E731
+        policy = planner.shielded(env, policy, planner.MOMENTUM if a.momentum is None else a.momentum)
     success, collided, length, closest, return_c, return_o, link = map(
         np.asarray, first_episodes(env, policy, keys, cfg.td3.gamma))
     success, collided = success.astype(bool), collided.astype(bool)

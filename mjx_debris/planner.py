@@ -177,10 +177,15 @@ def detour(env: E.Env, gain: float = DETOUR["gain"], margin: float = DETOUR["mar
     return act
 
 
+def shielded(env: E.Env, act, momentum: float = MOMENTUM):
+    """act(state) -> action for one env: the policy `act`'s action through the shield."""
+    safety = shield(env, momentum=momentum)
+    return lambda state: safety(state, act(state))
+
+
 def shielded_line(env: E.Env):
     """act(state) -> action for one env: the straight line at the capture point through the shield."""
-    line, safety = straight_line(env), shield(env)
-    return lambda state: safety(state, line(state))
+    return shielded(env, straight_line(env))
 
 
 TEACHERS = {"detour": detour, "shielded_line": shielded_line}  # train.task2_teacher's choices
