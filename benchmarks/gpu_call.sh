@@ -39,10 +39,10 @@
 #            (--train.task2-teacher shielded_line), in /tmp/guided-line
 #   guided-shielded: guided-line with every task-2 action of training through the shield (--env.shield), in
 #            /tmp/guided-shielded
-#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-beyond, /tmp/guided-line and
-#            /tmp/guided-shielded,
-#            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200): the
-#            next call on the machine that ran `guided`, `guided-beyond` or `guided-line`
+#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-beyond, /tmp/guided-line
+#            and /tmp/guided-shielded, without and with the shield (128 episodes a seed, half the limit each; 130-175 s
+#            each on an H200), or for a run trained through the shield one eval of 256 episodes a seed (with it): the
+#            next call on the machine that ran one of those parts
 #   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
@@ -125,9 +125,14 @@ case $part in
                      >"$out/guided-shielded.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-beyond /tmp/guided-line /tmp/guided-shielded 2>/dev/null | head -1)
                [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no /tmp/guided, /tmp/guided-beyond or /tmp/guided-line here (run one of those parts first, on this machine)"; exit 2; }
-               for shield in "" --shield; do
-                 echo "== eval.py $run --episodes 128 $shield"
-                 timeout $((limit / 2)) python eval.py "$run" --episodes 128 $shield
+               if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: one eval, twice the episodes
+                 evals=("--episodes 256")
+               else
+                 evals=("--episodes 128" "--episodes 128 --shield")
+               fi
+               for flags in "${evals[@]}"; do
+                 echo "== eval.py $run $flags"
+                 timeout $((limit / ${#evals[@]})) python eval.py "$run" $flags
                done >"$out/guided-eval.log" 2>&1 ;;
   variants) { timeout $((limit * 2 / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 0 --variants 64 \
                 --select-every 10 --horizon 40 --select 16 --save "$out/variants_seed0.npz"
