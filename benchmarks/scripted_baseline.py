@@ -2,7 +2,7 @@
 
 Usage: python -m benchmarks.scripted_baseline --task 2 [--policy straight|detour] [--envs 64] [--gain 2.0]
        [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--momentum M]
-       [--shield] [--preset paper]
+       [--shield] [--reach-spin R] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
        [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
        [--episode-steps N] [--by-reach]
@@ -12,7 +12,8 @@ The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - detour (task 2): it steers the ee only and the controller places the links, so its success rate is a lower
   bound on what the task geometry allows, not an upper one.
 With --shield (task 2) either policy's actions pass `planner.shield` first, the safety filter of `env.shield`: the
-straight line through it measures the filter under a policy that ignores the box.
+straight line through it measures the filter under a policy that ignores the box. --reach-spin R adds the
+manipulability spin (`planner.manipulability_spin`, R rad/s) to the straight line.
 Prints the first episode of each env: success and collision rates, episode lengths, the closest approach to the
 capture point (with --by-reach, task 2: also the outcomes in quarters of the scenes by the capture point's distance
 from the shoulder, the centre of the reach ball); last, one JSON line.
@@ -110,6 +111,9 @@ def main():
                         "rises by this times the rate at which a point nears the box now")
     p.add_argument("--shield", action="store_true",
                    help="task 2: the policy's actions through planner.shield (with --momentum)")
+    p.add_argument("--reach-spin", type=float, default=0.0,
+                   help="straight: the manipulability spin at its full ramp (rad/s; planner.REACH_SPIN for "
+                        "the shielded_reach teacher)")
     p.add_argument("--preset", default="paper", choices=sorted(config_lib.PRESETS))
     p.add_argument("--face-angle", type=float, nargs=2, metavar=("LOW", "HIGH"),
                    help="task 2: replaces env.task.face_angle (rad)")
@@ -147,11 +151,13 @@ def main():
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, a.task)
     if a.policy == "detour" and a.task != 2:
         p.error("--policy detour needs --task 2 (task 1 has no box)")
+    if a.policy == "detour" and a.reach_spin:
+        p.error("--reach-spin is the straight line's (the detour turns its tool with --turn)")
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     if a.gain is None:
         a.gain = planner.GAIN if a.policy == "straight" else planner.DETOUR["gain"]
     if a.policy == "straight":
-        policy = planner.straight_line(env, a.gain)
+        policy = planner.straight_line(env, a.gain, a.reach_spin)
     else:
         policy = planner.detour(env, a.gain, **{name: getattr(a, name) for name in DETOUR_FLAGS},
                                 momentum=a.momentum or 0.0)
@@ -168,7 +174,7 @@ def main():
               **{name: getattr(cfg.env.task, name) for name in GEOMETRY_FLAGS + ("line_blocked", "box_beyond_ee")},
               **{name: getattr(a, name) if a.policy == "detour" else None for name in DETOUR_FLAGS},
               "momentum": a.momentum,  # None: the barriers' defaults (0 for the detour, planner.MOMENTUM shielded)
-              "shield": a.shield,
+              "shield": a.shield, "reach_spin": a.reach_spin if a.policy == "straight" else None,
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),

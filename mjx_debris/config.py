@@ -32,8 +32,8 @@ class LoopConfig:
     # task-2 epochs after the warmup that act with the detour planner (mjx_debris/planner.py) plus exploration
     # noise instead of the actor: demonstrations for B and, through the episode ranking, for B_p
     task2_demo_epochs: int = 0
-    # the planner of those epochs and of td3.imitate_planner's labels (mjx_debris/planner.py, TEACHERS): "detour", or
-    # "shielded_line", the straight line through planner.shield
+    # the planner of those epochs and of td3.imitate_planner's labels (mjx_debris/planner.py, TEACHERS): "detour",
+    # "shielded_line", the straight line through planner.shield, or "shielded_reach", that with the manipulability spin
     task2_teacher: str = "detour"
     checkpoint_every: int = 25  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite

@@ -7,7 +7,9 @@ units of env.max_linear_twist and clipped to [-1, 1]; angular part zero, unless 
 tool axis (the ee's z) toward the box's point nearest the ee, at `turn` (1/s) times the sine of their angle. That
 keeps the wrist on the far side of the ee from the box, and at the capture point it aims the tool into the capture
 face.
-- straight: goal = P_tar, the box ignored.
+- straight: goal = P_tar, the box ignored; with `reach_spin` > 0 the angular part is the manipulability spin: as
+  lambda of eq. (12) falls from 2 lambda_lim to lambda_lim it ramps up to `reach_spin` rad/s along the spin that
+  raises lambda fastest (capture asks for the position only, so the tool may turn to keep the arm off its stretch).
 - detour: while the ee is behind the plane of the capture face, the goal is a waypoint `margin` in front of P_tar
   along the face normal, and within `margin` of the box the part of the velocity that points into the box is
   replaced by a push out of it, so the ee slides round; once in front of that plane it goes straight to P_tar.
@@ -25,7 +27,7 @@ face.
 - shield: that barrier alone on any policy's action, with `momentum` 1, a safety filter (`EnvConfig.shield` puts
   it before every task-2 step; `eval.py --shield`).
 - shielded_line: the straight line through the shield, a teacher that leaves the box to the filter
-  (`train.task2_teacher`).
+  (`train.task2_teacher`); shielded_reach: the same with the manipulability spin (REACH_SPIN).
 """
 
 import jax
@@ -40,6 +42,7 @@ GAIN = 2.0  # 1/s: the straight line's
 BARRIER, SAFE = 2.0, 0.1  # 1/s, m: the shield's barrier on the box (off when BARRIER is 0), measured in RESULTS.md
 SPIN_WEIGHT = 0.1  # the shield's barrier changes the spin (rad/s) at this weight against the velocity (m/s)
 MOMENTUM = 1.0  # the shield's bound rises by this times the rate at which a point nears the box now (RESULTS.md)
+REACH_SPIN = 0.5  # rad/s: shielded_reach's manipulability spin at its full ramp (RESULTS.md, "The manipulability spin")
 # The detour's settings (1/s, m, ee speeds, 1/s, 1/s, m, -): of 64 drawn, the best on seed 0's 256 first task-2
 # scenes, and on seed 1's, held out, 0.805 success against 0.648 for its earlier ones (gain 2, margin 0.12,
 # link_push 2, turn 1 and the shield's barrier): RESULTS.md, "The detour's family".
@@ -48,15 +51,30 @@ DETOUR = {"gain": 3.3, "margin": 0.0707, "link_push": 3.02, "turn": 0.344, "barr
 SWEEPS = 100  # passes of Hildreth's method over the barrier's constraints
 
 
-def straight_line(env: E.Env, gain: float = GAIN):
-    """act(state) -> action for one env: the ee straight at the capture point."""
+def straight_line(env: E.Env, gain: float = GAIN, reach_spin: float = 0.0):
+    """act(state) -> action for one env: the ee straight at the capture point (with the manipulability spin where
+    `reach_spin` > 0)."""
 
     def act(state: E.State) -> jnp.ndarray:
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
         error_in_ee = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
-        return jnp.concatenate([jnp.clip(gain * error_in_ee / env.cfg.max_linear_twist, -1.0, 1.0), jnp.zeros(3)])
+        spin = ee[:3, :3].T @ manipulability_spin(env, state.data, reach_spin) if reach_spin > 0 else jnp.zeros(3)
+        return jnp.clip(jnp.concatenate([gain * error_in_ee / env.cfg.max_linear_twist,
+                                         spin / env.cfg.max_angular_twist]), -1.0, 1.0)
 
     return act
+
+
+def manipulability_spin(env: E.Env, d, rate: float) -> jnp.ndarray:
+    """The world spin (3,) along which lambda of eqs. (12)-(14) rises fastest when the joints move as J_ee^+ of
+    eq. (7) asks (unit spin times dlambda/dphi J_ee^+), at `rate` rad/s times a ramp from 0 at lambda = 2 lambda_lim
+    to 1 at lambda_lim. `d` holds the position stage of its qpos."""
+    jac, _ = arm_jacobians(env, d)
+    lam, grad = K.manipulability_and_gradient(env.robot, d.qpos)
+    rise = (jnp.linalg.pinv(jac).T @ grad)[3:]
+    lim = env.ctrl_cfg.lambda_lim
+    ramp = jnp.clip((2.0 * lim - lam) / lim, 0.0, 1.0)
+    return rate * ramp * rise / jnp.maximum(jnp.linalg.norm(rise), 1e-12)
 
 
 def arm_jacobians(env: E.Env, d):
@@ -188,4 +206,10 @@ def shielded_line(env: E.Env):
     return shielded(env, straight_line(env))
 
 
-TEACHERS = {"detour": detour, "shielded_line": shielded_line}  # train.task2_teacher's choices
+def shielded_reach(env: E.Env):
+    """act(state) -> action for one env: the straight line with the manipulability spin through the shield."""
+    return shielded(env, straight_line(env, reach_spin=REACH_SPIN))
+
+
+# train.task2_teacher's choices
+TEACHERS = {"detour": detour, "shielded_line": shielded_line, "shielded_reach": shielded_reach}

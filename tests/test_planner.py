@@ -1,6 +1,7 @@
 """The detour planner's barrier on the box (planner.barrier_filter, planner.clearance_rates): its quadratic program
 against SciPy's SLSQP, the link-point Jacobians it steers with against MuJoCo's own point Jacobians of the
-free-floating system, and the clearances' rates now against their finite difference along C MuJoCo's motion."""
+free-floating system, the clearances' rates now against their finite difference along C MuJoCo's motion, and the
+straight line's manipulability spin against the rise of lambda that mjx's Jacobians give."""
 
 import mjx_debris  # noqa: F401  (sets the XLA CPU flag before JAX starts)
 
@@ -93,3 +94,40 @@ def test_clearance_rates_now_follow_the_motion_mujoco_integrates(robot):
     difference = (moved[0] - moved[1]) / (2 * h)
     assert np.abs(difference).max() > 0.05, difference  # m/s: the points really move relative to the box
     np.testing.assert_allclose(np.asarray(now), difference, atol=1e-3)  # measured: 4.6e-4 at most, of 0.21 m/s
+
+
+def test_manipulability_spin_is_the_steepest_rise_mujoco_measures(robot):
+    """planner.manipulability_spin near the arm's stretch: moving the joints as J_ee^+ [0; s] asks, lambda (from
+    mjx's own site Jacobian and the base coupling, K.manipulability) rises faster along the spin s it returns than
+    along 24 random unit spins, by central differences; at HOME, far from lambda_lim, it returns no spin."""
+    m, idx = robot.mj, robot.idx
+    env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
+    spin_of = jax.jit(lambda d: planner.manipulability_spin(env, d, 1.0))
+    home = mujoco.MjData(m)
+    home.qpos[idx.arm_qpos] = E.HOME
+    mujoco.mj_forward(m, home)
+    np.testing.assert_array_equal(np.asarray(spin_of(mjx.put_data(m, home))), 0.0)
+
+    d = mujoco.MjData(m)
+    d.qpos[idx.arm_qpos] = (0.3, 1.0, -0.2, -0.8, 0.4, 0.6, 0.1)  # elbow opened: lambda 0.027
+    mujoco.mj_forward(m, d)
+    data = mjx.put_data(m, d)
+    lam = float(K.manipulability(robot, data))
+    lim = env.ctrl_cfg.lambda_lim
+    assert lim < lam < 2 * lim, lam  # inside the ramp
+    spin = np.asarray(spin_of(data))
+    np.testing.assert_allclose(np.linalg.norm(spin), (2 * lim - lam) / lim, rtol=1e-4)
+    joint_rates = np.linalg.pinv(np.asarray(K.generalized_jacobian(robot, data)))
+
+    def rise(s, h=1e-3):
+        def lam_at(sign):
+            moved = mujoco.MjData(m)
+            moved.qpos[:] = d.qpos
+            moved.qpos[idx.arm_qpos] += sign * h * joint_rates @ np.concatenate([np.zeros(3), s])
+            mujoco.mj_forward(m, moved)
+            return float(K.manipulability(robot, mjx.put_data(m, moved)))
+        return (lam_at(1.0) - lam_at(-1.0)) / (2 * h)
+
+    ours = rise(spin / np.linalg.norm(spin))
+    others = [rise(s / np.linalg.norm(s)) for s in np.random.default_rng(5).normal(size=(24, 3))]
+    assert ours > 0 and ours >= max(others) - 1e-5, (ours, max(others))  # measured: 0.0133 against 0.0126 /s
