@@ -51,8 +51,8 @@
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
 # Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
-# The part's log (for default, seed1, scaled, guided, guided-beyond and guided-line also the run's metrics.csv, summary.json, time_to_solve.png and
-# task2_success.png, as PART_FILE) comes back in $OUT;
+# The part's log (for default, seed1, scaled and the guided training parts also the run's metrics.csv, summary.json,
+# time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
 part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-eval|variants|epoch [SECONDS]}
