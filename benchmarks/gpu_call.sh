@@ -117,18 +117,17 @@ case $part in
                   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 2)) python -m benchmarks.kernel_profile \
                     --piece epoch --task $task --top 40 --calls 1
                 done >"$out/epochkernels.log" 2>&1 ;;
-  guided) timeout "$limit" python train.py --preset guided --out /tmp/guided --force >"$out/guided.log" 2>&1 ;;
-  guided-beyond) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
-                   --out /tmp/guided-beyond --force >"$out/guided-beyond.log" 2>&1 ;;
-  guided-line) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
-                 --train.task2-teacher shielded_line --out /tmp/guided-line --force >"$out/guided-line.log" 2>&1 ;;
-  guided-shielded) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
-                     --train.task2-teacher shielded_line --env.shield --out /tmp/guided-shielded --force \
-                     >"$out/guided-shielded.log" 2>&1 ;;
-  guided-reach) timeout "$limit" python train.py --preset guided --env.task.box-beyond-ee --env.task.candidates 512 \
-                  --train.task2-teacher shielded_reach --out /tmp/guided-reach --force >"$out/guided-reach.log" 2>&1 ;;
-  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-beyond /tmp/guided-line /tmp/guided-shielded /tmp/guided-reach \
-                     2>/dev/null | head -1)
+  guided|guided-beyond|guided-line|guided-shielded|guided-reach)
+    beyond="--env.task.box-beyond-ee --env.task.candidates 512"
+    case $part in
+      guided) flags="" ;;
+      guided-beyond) flags="$beyond" ;;
+      guided-line) flags="$beyond --train.task2-teacher shielded_line" ;;
+      guided-shielded) flags="$beyond --train.task2-teacher shielded_line --env.shield" ;;
+      guided-reach) flags="$beyond --train.task2-teacher shielded_reach" ;;
+    esac
+    timeout "$limit" python train.py --preset guided $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
+  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* 2>/dev/null | head -1)  # the newest guided run
                [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded or guided-reach; run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: one eval, twice the episodes
                  evals=("--episodes 256")
