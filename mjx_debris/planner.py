@@ -58,19 +58,19 @@ def straight_line(env: E.Env, gain: float = GAIN, reach_spin: float = 0.0):
     def act(state: E.State) -> jnp.ndarray:
         ee = K.forward_kinematics(env.robot, state.data.qpos)[-1]
         error_in_ee = ee[:3, :3].T @ (state.task.capture_pos - ee[:3, 3])
-        spin = ee[:3, :3].T @ manipulability_spin(env, state.data, reach_spin) if reach_spin > 0 else jnp.zeros(3)
+        spin = ee[:3, :3].T @ manipulability_spin(env, state.data.qpos, reach_spin) if reach_spin > 0 else jnp.zeros(3)
         return jnp.clip(jnp.concatenate([gain * error_in_ee / env.cfg.max_linear_twist,
                                          spin / env.cfg.max_angular_twist]), -1.0, 1.0)
 
     return act
 
 
-def manipulability_spin(env: E.Env, d, rate: float) -> jnp.ndarray:
+def manipulability_spin(env: E.Env, qpos: jnp.ndarray, rate: float) -> jnp.ndarray:
     """The world spin (3,) along which lambda of eqs. (12)-(14) rises fastest when the joints move as J_ee^+ of
     eq. (7) asks (unit spin times dlambda/dphi J_ee^+), at `rate` rad/s times a ramp from 0 at lambda = 2 lambda_lim
-    to 1 at lambda_lim. `d` holds the position stage of its qpos."""
-    jac, _ = arm_jacobians(env, d)
-    lam, grad = K.manipulability_and_gradient(env.robot, d.qpos)
+    to 1 at lambda_lim."""
+    jac = K.zero_momentum_jacobian(env.robot, qpos)
+    lam, grad = K.manipulability_and_gradient(env.robot, qpos)
     rise = (jnp.linalg.pinv(jac).T @ grad)[3:]
     lim = env.ctrl_cfg.lambda_lim
     ramp = jnp.clip((2.0 * lim - lam) / lim, 0.0, 1.0)

@@ -102,11 +102,11 @@ def test_manipulability_spin_is_the_steepest_rise_mujoco_measures(robot):
     along 24 random unit spins, by central differences; at HOME, far from lambda_lim, it returns no spin."""
     m, idx = robot.mj, robot.idx
     env = E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2)
-    spin_of = jax.jit(lambda d: planner.manipulability_spin(env, d, 1.0))
+    spin_of = jax.jit(lambda qpos: planner.manipulability_spin(env, qpos, 1.0))
     home = mujoco.MjData(m)
     home.qpos[idx.arm_qpos] = E.HOME
     mujoco.mj_forward(m, home)
-    np.testing.assert_array_equal(np.asarray(spin_of(mjx.put_data(m, home))), 0.0)
+    np.testing.assert_array_equal(np.asarray(spin_of(jnp.asarray(home.qpos, jnp.float32))), 0.0)
 
     d = mujoco.MjData(m)
     d.qpos[idx.arm_qpos] = (0.3, 1.0, -0.2, -0.8, 0.4, 0.6, 0.1)  # elbow opened: lambda 0.027
@@ -115,7 +115,7 @@ def test_manipulability_spin_is_the_steepest_rise_mujoco_measures(robot):
     lam = float(K.manipulability(robot, data))
     lim = env.ctrl_cfg.lambda_lim
     assert lim < lam < 2 * lim, lam  # inside the ramp
-    spin = np.asarray(spin_of(data))
+    spin = np.asarray(spin_of(data.qpos))
     np.testing.assert_allclose(np.linalg.norm(spin), (2 * lim - lam) / lim, rtol=1e-4)
     joint_rates = np.linalg.pinv(np.asarray(K.generalized_jacobian(robot, data)))
 
