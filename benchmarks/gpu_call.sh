@@ -41,25 +41,27 @@
 #            /tmp/guided-shielded
 #   guided-reach: guided-line with the manipulability spin in the teacher (--train.task2-teacher shielded_reach), in
 #            /tmp/guided-reach
-#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-beyond, /tmp/guided-line,
-#            /tmp/guided-shielded and /tmp/guided-reach, without and with the shield (128 episodes a seed, half the
-#            limit each; 130-175 s each on an H200), or for a run trained through the shield one eval of 256 episodes
-#            a seed (with it): the next call on the machine that ran one of those parts
+#   guided-reach-shielded: guided-reach with every task-2 action of training through the shield (--env.shield), in
+#            /tmp/guided-reach-shielded
+#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided and /tmp/guided-* (the six parts above),
+#            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
+#            a run trained through the shield one eval of 256 episodes a seed (with it): the next call on the machine
+#            that ran one of those parts
 #   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default, seed1, scaled and the guided training parts also the run's metrics.csv, summary.json,
 # time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-eval|variants|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-eval|variants|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-eval, variants or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded, guided-eval, variants or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -117,7 +119,7 @@ case $part in
                   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 2)) python -m benchmarks.kernel_profile \
                     --piece epoch --task $task --top 40 --calls 1
                 done >"$out/epochkernels.log" 2>&1 ;;
-  guided|guided-beyond|guided-line|guided-shielded|guided-reach)
+  guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded)
     beyond="--env.task.box-beyond-ee --env.task.candidates 512"
     case $part in
       guided) flags="" ;;
@@ -125,10 +127,11 @@ case $part in
       guided-line) flags="$beyond --train.task2-teacher shielded_line" ;;
       guided-shielded) flags="$beyond --train.task2-teacher shielded_line --env.shield" ;;
       guided-reach) flags="$beyond --train.task2-teacher shielded_reach" ;;
+      guided-reach-shielded) flags="$beyond --train.task2-teacher shielded_reach --env.shield" ;;
     esac
     timeout "$limit" python train.py --preset guided $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* 2>/dev/null | head -1)  # the newest guided run
-               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded or guided-reach; run one first, on this machine)"; exit 2; }
+               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded, guided-reach or guided-reach-shielded; run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: one eval, twice the episodes
                  evals=("--episodes 256")
                else
@@ -163,7 +166,7 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
                                  cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
                                done ;;
 esac
