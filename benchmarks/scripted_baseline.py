@@ -129,6 +129,7 @@ def main():
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
     p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
+    p.add_argument("--lambda-lim", type=float, help="replaces controller.lambda_lim (the singularity field's threshold)")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--by-reach", action="store_true",
                    help="task 2: the outcomes by quarters of the capture point's distance from the shoulder")
@@ -143,9 +144,9 @@ def main():
         if (value := getattr(a, name)) is not None:
             geometry[name] = tuple(value) if isinstance(value, list) else value
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
-    obstacle = {name: value for name in ("obstacle_gain", "obstacle_influence")
-                if (value := getattr(a, name)) is not None}
-    cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **obstacle))
+    controller = {name: value for name in ("obstacle_gain", "obstacle_influence", "lambda_lim")
+                  if (value := getattr(a, name)) is not None}
+    cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **controller))
     if problems := cfg.problems():
         p.error("; ".join(problems))
     env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, a.task)
@@ -176,6 +177,7 @@ def main():
               "momentum": a.momentum,  # None: the barriers' defaults (0 for the detour, planner.MOMENTUM shielded)
               "shield": a.shield, "reach_spin": a.reach_spin if a.policy == "straight" else None,
               "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
+              "lambda_lim": cfg.controller.lambda_lim,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),
               "collisions_by_link": np.bincount(link[collided], minlength=E.N_LINKS).tolist(),
