@@ -2,7 +2,8 @@
 
     python train.py                      # the paper's curriculum (4 seeds), outputs in runs/default
     python train.py --preset smoke       # a few minutes on a 2-core CPU
-    python train.py --preset guided      # task 2 taught by the detour planner: ~60% captured, not the paper's
+    python train.py --preset guided      # task 2 taught by the detour planner: ~76% captured, not the paper's
+    python train.py --preset shielded    # the debris in front of the arm, a safety filter in the loop: ~90% / 1%
     python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \\
         --train.updates-per-epoch 2560 --out runs/big   # 4x the envs, episodes and updates: the same epochs
     python train.py --out runs/big --resume

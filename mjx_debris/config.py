@@ -103,7 +103,15 @@ GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py),
     td3=TD3Config(imitation_weight=2.0, imitate_planner=True),  # the planner's action on the actor's own states
     train=LoopConfig(task2_demo_epochs=40, task2_episodes=4000),  # 40 epochs of its demonstrations, then the actor
 )
-PRESETS = {"paper": Config(), "smoke": SMOKE, "guided": GUIDED}
+SHIELDED = dataclasses.replace(  # the guided recipe on the scenes with the debris in front of the arm, taught by the
+    # straight line with the manipulability spin through the safety filter, every task-2 action through that filter;
+    # RESULTS.md, "The spin's teacher at scale": every seed solved both tasks by 345 s on an H100
+    GUIDED,
+    env=dataclasses.replace(GUIDED.env, shield=True,
+                            task=dataclasses.replace(GUIDED.env.task, box_beyond_ee=True, candidates=512)),
+    train=dataclasses.replace(GUIDED.train, task2_teacher="shielded_reach"),
+)
+PRESETS = {"paper": Config(), "smoke": SMOKE, "guided": GUIDED, "shielded": SHIELDED}
 
 
 def from_dict(cls, values: dict):

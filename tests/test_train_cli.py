@@ -101,6 +101,13 @@ def test_flags_change_a_preset_field_and_keep_the_rest():
     assert cfg.td3.actor_hidden == config.PRESETS["paper"].td3.actor_hidden
 
 
+def test_shielded_preset_is_the_measured_command():
+    """RESULTS.md's run of `--preset shielded` was this command line (benchmarks/gpu_call.sh guided-reach-shielded)."""
+    measured, _ = train_script.parse(["--preset", "guided", "--env.task.box-beyond-ee", "--env.task.candidates", "512",
+                                      "--train.task2-teacher", "shielded_reach", "--env.shield"])
+    assert config.PRESETS["shielded"] == measured != config.PRESETS["guided"]
+
+
 def test_config_round_trips_through_json():
     from mjx_debris.checkpoint import config_to_json
     assert config.from_dict(config.Config, config_to_json(config.SMOKE)) == config.SMOKE
