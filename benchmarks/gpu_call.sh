@@ -43,7 +43,9 @@
 #            /tmp/guided-reach
 #   guided-reach-shielded: guided-reach with every task-2 action of training through the shield (--env.shield), in
 #            /tmp/guided-reach-shielded
-#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided and /tmp/guided-* (the six parts above),
+#   shielded-seed1: `python train.py --preset shielded --train.seed 1` (guided-reach-shielded's config, four other
+#            seeds), in /tmp/shielded-seed1
+#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-* and /tmp/shielded-seed1,
 #            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
 #            a run trained through the shield one eval of 256 episodes a seed (with it): the next call on the machine
 #            that ran one of those parts
@@ -52,16 +54,16 @@
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
 # The part's log (for default, seed1, scaled and the guided training parts also the run's metrics.csv, summary.json,
 # time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch [SECONDS]}
+part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch [SECONDS]}
 limit=${2:-520}
 case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|guided-eval|variants|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded, guided-eval, variants or epoch)"; exit 2 ;;
+  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch) ;;
+  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded, shielded-seed1, guided-eval, variants or epoch)"; exit 2 ;;
 esac
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
@@ -130,8 +132,10 @@ case $part in
       guided-reach-shielded) flags="$beyond --train.task2-teacher shielded_reach --env.shield" ;;
     esac
     timeout "$limit" python train.py --preset guided $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
-  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* 2>/dev/null | head -1)  # the newest guided run
-               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded, guided-reach or guided-reach-shielded; run one first, on this machine)"; exit 2; }
+  shielded-seed1) timeout "$limit" python train.py --preset shielded --train.seed 1 --out /tmp/shielded-seed1 --force \
+                    >"$out/$part.log" 2>&1 ;;
+  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-seed1 2>/dev/null | head -1)  # the newest guided run
+               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded or shielded-seed1; run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: one eval, twice the episodes
                  evals=("--episodes 256")
                else
@@ -166,7 +170,7 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
                                  cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
                                done ;;
 esac
