@@ -114,6 +114,24 @@ def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
     assert all((tmp_path / "figures" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
 
 
+def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, capsys):
+    """Without a config.json beside metrics.csv, --preset names the run's config: the guided presets' 42 epochs of
+    warm-up and demonstrations (all captured here) cannot solve task 2, the actor's 10 epochs after them (half) do not."""
+    from benchmarks import seed_table
+    from mjx_debris import run as run_lib
+
+    logger = run_lib.Logger(tmp_path, [])
+    for e in range(1, 53):
+        rate = 1.0 if e <= 42 else 0.5
+        logger.log({"task": 2, "epoch": e, "env_steps": 40 * e, "wall_seconds": 2.0 * e, "episodes": [4],
+                    "success_rate": [rate], "collision_rate": [0.0], "return_c": [-1.0]})
+    solved = {}
+    for preset in ("paper", "shielded"):
+        seed_table.main([str(tmp_path / "metrics.csv"), "--task", "2", "--keys", "success_rate", "--preset", preset])
+        solved[preset] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["seeds"][0]
+    assert solved["paper"]["epoch"] == run_lib.RATE_WINDOW and solved["shielded"] is None
+
+
 def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     """--window: 3 of 4 episodes and 0 of 1 pool to 3 of 5, an epoch without episodes adds nothing, a window
     without any is NaN; --spans pools the epochs it names."""
