@@ -47,8 +47,8 @@
 #            seeds), in /tmp/shielded-seed1
 #   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-* and /tmp/shielded-seed1,
 #            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
-#            a run trained through the shield one eval of 256 episodes a seed (with it): the next call on the machine
-#            that ran one of those parts
+#            a run trained through the shield (and so evaluated through it) 256 episodes a seed without noise, then 128
+#            with training's exploration noise (0.1): the next call on the machine that ran one of those parts
 #   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
@@ -136,8 +136,8 @@ case $part in
                     >"$out/$part.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-seed1 2>/dev/null | head -1)  # the newest guided run
                [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded or shielded-seed1; run one first, on this machine)"; exit 2; }
-               if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: one eval, twice the episodes
-                 evals=("--episodes 256")
+               if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: no noise, and training's
+                 evals=("--episodes 256" "--episodes 128 --noise 0.1")
                else
                  evals=("--episodes 128" "--episodes 128 --shield")
                fi
