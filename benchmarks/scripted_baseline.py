@@ -129,7 +129,7 @@ def main():
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
     p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
-    p.add_argument("--lambda-lim", type=float, help="replaces controller.lambda_lim (the singularity field's threshold)")
+    p.add_argument("--lambda-lim", type=float, help="replaces controller.lambda_lim (the singularity field's onset)")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--by-reach", action="store_true",
                    help="task 2: the outcomes by quarters of the capture point's distance from the shoulder")

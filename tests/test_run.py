@@ -116,7 +116,7 @@ def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
 
 def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, capsys):
     """Without a config.json beside metrics.csv, --preset names the run's config: the guided presets' 42 epochs of
-    warm-up and demonstrations (all captured here) cannot solve task 2, the actor's 10 epochs after them (half) do not."""
+    warm-up and demonstrations (all captured here) cannot solve task 2, and the actor's 10 after them (half) do not."""
     from benchmarks import seed_table
     from mjx_debris import run as run_lib
 
