@@ -22,8 +22,11 @@ import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 
 
 def default_report(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
-    """RUN_DIR/eval_SCENARIO.json, eval_SCENARIO_shield.json for a shielded policy, so the two do not overwrite."""
-    return run_dir / f"eval_{report['scenario']}{'_shield' if report['shield'] else ''}.json"
+    """RUN_DIR/eval_SCENARIO.json, with _shield for a shielded policy and _noiseSTD for a noisy one, so that evals
+    of one run with other settings do not overwrite each other."""
+    shield = "_shield" if report["shield"] else ""
+    noise = f"_noise{report['noise']:g}" if report["noise"] else ""
+    return run_dir / f"eval_{report['scenario']}{shield}{noise}.json"
 
 
 def table(report: dict) -> str:

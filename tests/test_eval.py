@@ -176,10 +176,12 @@ def test_negative_noise_fails_before_loading(tmp_path):
         evaluate.evaluate(tmp_path / "missing_run", 2, None, 0, "train", noise=-1.0)
 
 
-def test_a_shielded_report_does_not_overwrite_the_plain_one(tmp_path):
-    names = {script("eval.py").default_report(tmp_path, {"scenario": "far_targets", "shield": shield}).name
-             for shield in (False, True)}
-    assert names == {"eval_far_targets.json", "eval_far_targets_shield.json"}
+def test_shielded_and_noisy_reports_do_not_overwrite_the_plain_one(tmp_path):
+    names = {script("eval.py").default_report(tmp_path, {"scenario": "far_targets", "shield": shield,
+                                                         "noise": noise}).name
+             for shield in (False, True) for noise in (0.0, 0.1)}
+    assert names == {"eval_far_targets.json", "eval_far_targets_shield.json", "eval_far_targets_noise0.1.json",
+                     "eval_far_targets_shield_noise0.1.json"}
 
 
 def changed_fields(a, b, prefix="") -> set[str]:

@@ -291,7 +291,7 @@ def test_eval_reports_json(finished_run, cache_env):
     last = json.loads(r.stdout.strip().splitlines()[-1])
     assert last["episodes"] == 4 and last["task"] == 2 and last["noise"] == 0.1
     assert 0 <= last["success_rate"] <= 1 and 0 <= last["collision_rate"] <= 1 and last["mean_final_distance"] > 0
-    report = json.loads((out / "eval_train.json").read_text())
+    report = json.loads((out / "eval_train_noise0.1.json").read_text())
     assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"] and report["noise"] == 0.1
 
 
