@@ -54,17 +54,15 @@
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch [SECONDS]   (limit for the part: 520)
+# Usage on the device:  bash benchmarks/gpu_call.sh PART [SECONDS]   (PART one of $parts below; limit for the part: 520)
 # The part's log (for default, seed1, scaled and the guided training parts also the run's metrics.csv, summary.json,
 # time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-part=${1:?usage: gpu_call.sh curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch [SECONDS]}
+parts="curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch"
+part=${1:?usage: gpu_call.sh $parts [SECONDS]}
 limit=${2:-520}
-case $part in
-  curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch) ;;
-  *) echo "gpu_call.sh: unknown part '$part' (curve, euler, default, seed1, anatomy, scaled, stall, kernels, versus, versus-default, reset, learner, epochkernels, guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded, shielded-seed1, guided-eval, variants or epoch)"; exit 2 ;;
-esac
+[[ $part != *"|"* && "|$parts|" == *"|$part|"* ]] || { echo "gpu_call.sh: unknown part '$part' (one of $parts)"; exit 2; }
 nvidia-smi --query-gpu=name,memory.total --format=csv
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade --target .site .whl/*.whl || exit
 export PYTHONPATH=$PWD/.site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
@@ -135,7 +133,7 @@ case $part in
   shielded-seed1) timeout "$limit" python train.py --preset shielded --train.seed 1 --out /tmp/shielded-seed1 --force \
                     >"$out/$part.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-seed1 2>/dev/null | head -1)  # the newest guided run
-               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided part here (guided, guided-beyond, guided-line, guided-shielded, guided-reach, guided-reach-shielded or shielded-seed1; run one first, on this machine)"; exit 2; }
+               [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided training part here (run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: no noise, and training's
                  evals=("--episodes 256" "--episodes 128 --noise 0.1")
                else
