@@ -45,7 +45,9 @@
 #            /tmp/guided-reach-shielded
 #   shielded-seed1: `python train.py --preset shielded --train.seed 1` (guided-reach-shielded's config, four other
 #            seeds), in /tmp/shielded-seed1
-#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-* and /tmp/shielded-seed1,
+#   shielded-paper-scenes: `python train.py --preset shielded --env.task.no-box-beyond-ee` (the recipe on the paper's
+#            scenes, the debris anywhere the default places it), in /tmp/shielded-paper-scenes
+#   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-* and /tmp/shielded-*,
 #            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
 #            a run trained through the shield (and so evaluated through it) 256 episodes a seed without noise, then 128
 #            with training's exploration noise (0.1): the next call on the machine that ran one of those parts
@@ -59,7 +61,7 @@
 # time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
 set -u
-parts="curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|guided-eval|variants|epoch"
+parts="curve|euler|default|seed1|anatomy|scaled|stall|kernels|versus|versus-default|reset|learner|epochkernels|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|shielded-paper-scenes|guided-eval|variants|epoch"
 part=${1:?usage: gpu_call.sh $parts [SECONDS]}
 limit=${2:-520}
 [[ $part != *"|"* && "|$parts|" == *"|$part|"* ]] || { echo "gpu_call.sh: unknown part '$part' (one of $parts)"; exit 2; }
@@ -130,9 +132,13 @@ case $part in
       guided-reach-shielded) flags="$beyond --train.task2-teacher shielded_reach --env.shield" ;;
     esac
     timeout "$limit" python train.py --preset guided $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
-  shielded-seed1) timeout "$limit" python train.py --preset shielded --train.seed 1 --out /tmp/shielded-seed1 --force \
-                    >"$out/$part.log" 2>&1 ;;
-  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-seed1 2>/dev/null | head -1)  # the newest guided run
+  shielded-seed1|shielded-paper-scenes)
+    case $part in
+      shielded-seed1) flags="--train.seed 1" ;;
+      shielded-paper-scenes) flags="--env.task.no-box-beyond-ee" ;;
+    esac
+    timeout "$limit" python train.py --preset shielded $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
+  guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-* 2>/dev/null | head -1)  # the newest guided run
                [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided training part here (run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: no noise, and training's
                  evals=("--episodes 256" "--episodes 128 --noise 0.1")
@@ -168,7 +174,7 @@ case $part in
 esac
 echo "exit $? at $(date +%T)"
 case $part in
-  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
+  default|seed1|scaled|guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|shielded-paper-scenes) for f in metrics.csv summary.json time_to_solve.png task2_success.png; do
                                  cp "/tmp/$part/$f" "$out/${part}_$f" 2>/dev/null
                                done ;;
 esac
