@@ -105,7 +105,8 @@ GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py),
 )
 SHIELDED = dataclasses.replace(  # the guided recipe on the scenes with the debris in front of the arm, taught by the
     # straight line with the manipulability spin through the safety filter, every task-2 action through that filter;
-    # RESULTS.md, "The spin's teacher at scale": every seed solved both tasks by 345 s on an H100
+    # RESULTS.md, "The spin's teacher at scale" and "A second set of seeds": every seed of both runs solved both
+    # tasks (by 345 s on an H100, by 404 s on an H200)
     GUIDED,
     env=dataclasses.replace(GUIDED.env, shield=True,
                             task=dataclasses.replace(GUIDED.env.task, box_beyond_ee=True, candidates=512)),
