@@ -69,7 +69,8 @@ def build_pieces(robot, env, batch: int) -> dict:
     return {
         "raw physics": (raw_rollout(robot, env.substeps), (raw_data,)),
         "control period": (jax.jit(jax.vmap(control_period)), (state,)),
-        "gradient": (jax.jit(jax.vmap(precise(lambda s: K.manipulability_and_gradient(robot, s.data.qpos)))), (state,)),
+        "gradient": (jax.jit(jax.vmap(precise(lambda s: K.manipulability_and_gradient(robot, s.data.qpos)[:2]))),
+                     (state,)),
         "reset branch": (jax.jit(jax.vmap(precise(env._start))), (keys,)),
         "observation": (jax.jit(jax.vmap(precise(lambda s: env.observe(s.data, s.task)))), (state,)),
         "env.step": (jax.jit(jax.vmap(env.step)), (spread, actions)),

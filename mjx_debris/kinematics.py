@@ -135,14 +135,16 @@ def zero_momentum_jacobian(robot: Robot, qpos: jnp.ndarray) -> jnp.ndarray:
     return j_site[:, 6:] - j_site[:, :6] @ jnp.linalg.solve(mass[:6, :6], mass[:6, 6:])
 
 
-def manipulability_and_gradient(robot: Robot, qpos: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Eqs. (12)-(14): lambda and its gradient w.r.t. the arm joints phi (n,), by reverse-mode AD of
-    zero_momentum_jacobian.
+def manipulability_and_gradient(robot: Robot, qpos: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
+    """Eqs. (12)-(14): lambda, its gradient w.r.t. the arm joints phi (n,) by reverse-mode AD of
+    zero_momentum_jacobian, and that J_ee (6, n) of the forward pass.
 
     lambda does not depend on the base pose (rotating both rows of J_ee by R leaves det(J J^T) unchanged),
     so the gradient w.r.t. phi is the whole story.
     """
     def of_phi(phi):
-        return manipulability_of(zero_momentum_jacobian(robot, qpos.at[robot.idx.arm_qpos].set(phi)))
+        jac = zero_momentum_jacobian(robot, qpos.at[robot.idx.arm_qpos].set(phi))
+        return manipulability_of(jac), jac
 
-    return jax.value_and_grad(of_phi)(qpos[robot.idx.arm_qpos])
+    (lam, jac), grad = jax.value_and_grad(of_phi, has_aux=True)(qpos[robot.idx.arm_qpos])
+    return lam, grad, jac

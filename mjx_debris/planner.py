@@ -69,8 +69,7 @@ def manipulability_spin(env: E.Env, qpos: jnp.ndarray, rate: float) -> jnp.ndarr
     """The world spin (3,) along which lambda of eqs. (12)-(14) rises fastest when the joints move as J_ee^+ of
     eq. (7) asks (unit spin times dlambda/dphi J_ee^+), at `rate` rad/s times a ramp from 0 at lambda = 2 lambda_lim
     to 1 at lambda_lim."""
-    jac = K.zero_momentum_jacobian(env.robot, qpos)
-    lam, grad = K.manipulability_and_gradient(env.robot, qpos)
+    lam, grad, jac = K.manipulability_and_gradient(env.robot, qpos)
     rise = (jnp.linalg.pinv(jac).T @ grad)[3:]
     lim = env.ctrl_cfg.lambda_lim
     ramp = jnp.clip((2.0 * lim - lam) / lim, 0.0, 1.0)

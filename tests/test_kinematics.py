@@ -177,7 +177,7 @@ def test_manipulability_gradient_matches_finite_differences(robot):
     qs = random_qpos(np.random.default_rng(3), m, idx, 8)
     qs[:, idx.arm_qpos] *= 0.6  # stay away from the joint limits, where lambda is tiny
     grad = jax.jit(jax.vmap(lambda q: K.manipulability_and_gradient(robot, q)))
-    lam, g = (np.asarray(a) for a in grad(jnp.asarray(qs, jnp.float32)))
+    lam, g, _ = (np.asarray(a) for a in grad(jnp.asarray(qs, jnp.float32)))
     d = mujoco.MjData(m)
     eps = 1e-6
     for q, lam_i, g_i in zip(qs, lam, g):
