@@ -121,8 +121,9 @@ case $part in
                   XLA_FLAGS=--xla_gpu_enable_command_buffer= timeout $((limit / 2)) python -m benchmarks.kernel_profile \
                     --piece epoch --task $task --top 40 --calls 1
                 done >"$out/epochkernels.log" 2>&1 ;;
-  guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded)
+  guided|guided-beyond|guided-line|guided-shielded|guided-reach|guided-reach-shielded|shielded-seed1|shielded-paper-scenes)
     beyond="--env.task.box-beyond-ee --env.task.candidates 512"
+    preset=guided
     case $part in
       guided) flags="" ;;
       guided-beyond) flags="$beyond" ;;
@@ -130,14 +131,10 @@ case $part in
       guided-shielded) flags="$beyond --train.task2-teacher shielded_line --env.shield" ;;
       guided-reach) flags="$beyond --train.task2-teacher shielded_reach" ;;
       guided-reach-shielded) flags="$beyond --train.task2-teacher shielded_reach --env.shield" ;;
+      shielded-seed1) preset=shielded flags="--train.seed 1" ;;
+      shielded-paper-scenes) preset=shielded flags="--env.task.no-box-beyond-ee" ;;
     esac
-    timeout "$limit" python train.py --preset guided $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
-  shielded-seed1|shielded-paper-scenes)
-    case $part in
-      shielded-seed1) flags="--train.seed 1" ;;
-      shielded-paper-scenes) flags="--env.task.no-box-beyond-ee" ;;
-    esac
-    timeout "$limit" python train.py --preset shielded $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
+    timeout "$limit" python train.py --preset $preset $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-* 2>/dev/null | head -1)  # the newest guided run
                [ -n "$run" ] && [ -d "$run/checkpoints" ] || { echo "guided-eval: no run of a guided training part here (run one first, on this machine)"; exit 2; }
                if grep -q '"shield": true' "$run/config.json"; then  # trained through the shield: no noise, and training's
