@@ -30,13 +30,16 @@ def default_report(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
 
 
 def table(report: dict) -> str:
+    """The report's statistics, one row per seed and overall, each column as wide as its name."""
     keys = [k for k in report["overall"] if k != "episodes"]
     rows = [("seed " + str(i), p) for i, p in enumerate(report["per_seed"])] + [("overall", report["overall"])]
     lines = [f"task {report['task']}, scenario {report['scenario']}, checkpoint step {report['step']}, "
              f"{report['overall']['episodes']} episodes"]
-    lines.append(f"{'':>8} " + " ".join(f"{k[:14]:>14}" for k in keys))
+    widths = [max(len(k), 10) for k in keys]
+    lines.append(f"{'':>8} " + " ".join(f"{k:>{w}}" for k, w in zip(keys, widths)))
     for name, p in rows:
-        lines.append(f"{name:>8} " + " ".join(f"{'-' if p[k] is None else format(p[k], '.4g'):>14}" for k in keys))
+        lines.append(f"{name:>8} " + " ".join(f"{'-' if p[k] is None else format(p[k], '.4g'):>{w}}"
+                                              for k, w in zip(keys, widths)))
     return "\n".join(lines)
 
 
@@ -69,9 +72,6 @@ def main(argv=None):
     p.add_argument("--video", type=pathlib.Path, help="render evaluated episodes of seed 0 to this MP4")
     p.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video shows (default 1)")
     a = p.parse_args(argv)
-    if a.episodes < 1:
-        print("error: --episodes must be >= 1", file=sys.stderr)
-        return 2
     if a.video:
         try:
             video.check_renderer()  # fail before the evaluation, not after it

@@ -32,7 +32,8 @@ def parse(argv):
     p.add_argument("--preset", default="paper")
     p.add_argument("--out", default="runs/default")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
-    p.add_argument("--force", action="store_true", help="overwrite an existing run in --out")
+    p.add_argument("--force", action="store_true",
+                   help="replace the run in --out (only what train.py wrote there; other files stay)")
     p.add_argument("--num-envs", type=int)
     p.add_argument("--seeds", type=int)
     p.add_argument("--batch-size", type=int)
@@ -49,8 +50,10 @@ def parse(argv):
     train_over = {k: v for k, v in (("num_envs", flat.num_envs), ("seeds", flat.seeds),
                                     ("batch_size", flat.batch_size)) if v is not None}
     td3_over = {k: v for k, v in (("alpha_c", flat.alpha_c), ("alpha_o", flat.alpha_o)) if v is not None}
+    model_over = {"mjcf": str(pathlib.Path(cfg.model.mjcf).resolve())} if cfg.model.mjcf else {}  # any cwd later
     cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **train_over),
-                              td3=dataclasses.replace(cfg.td3, **td3_over))
+                              td3=dataclasses.replace(cfg.td3, **td3_over),
+                              model=dataclasses.replace(cfg.model, **model_over))
     return cfg, flat
 
 

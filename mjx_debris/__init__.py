@@ -47,6 +47,14 @@ def _warn_if_too_late() -> None:
 _warn_if_too_late()
 
 
+def load_policy(run_dir, step: int | None = None, seed: int = 0):
+    """A trained policy of a train.py run: `action = policy(obs_c)` (task 1) or `policy(obs_c, obs_o)` (task 2);
+    `mjx_debris.evaluate.evaluate(run_dir)` runs the evaluator (eval.py's report) from Python."""
+    from mjx_debris import evaluate
+
+    return evaluate.load_policy(run_dir, step, seed)
+
+
 def use_compilation_cache() -> str | None:
     """Turn on JAX's persistent compilation cache (train.py and eval.py call this before compiling), so that a
     resumed run, an eval of its checkpoints or a rerun of the same config loads its compiled functions instead

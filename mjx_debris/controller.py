@@ -27,10 +27,10 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 from flax import struct
-from mujoco import mjx
 
 from mjx_debris import kinematics as K
 from mjx_debris.model import Robot
+from mujoco import mjx  # after model, which imports it without Warp's messages
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +48,7 @@ class ControllerConfig:
     pinv_damping: float = 0.05  # mu_0 of the damped pseudo-inverse, active only below lambda_lim
     obstacle_gain: float = 0.0  # K_o of the nullspace obstacle term (not in the paper; see obstacle_potential)
     obstacle_influence: float = 0.15  # rho_o (m): link points farther than this from the obstacle feel nothing
-    gradient_every_substep: bool = False  # else once per control period (README, "Controller cost")
+    gradient_every_substep: bool = False  # else once per control period (docs/controller.md, "Controller cost")
 
     def problems(self) -> list[str]:
         out = []

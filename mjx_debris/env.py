@@ -36,12 +36,12 @@ import jaxlie
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
 from mjx_debris import controller as C
 from mjx_debris import kinematics as K
 from mjx_debris import tasks
 from mjx_debris.model import Robot
+from mujoco import mjx  # after model, which imports it without Warp's messages
 
 HOME = (0.0, 0.7, 0.0, -1.4, 0.0, 0.9, 0.0)  # dexterous arm configuration the episodes start around
 N_LINKS = 7
@@ -73,13 +73,13 @@ class EnvConfig:
     self_collision_distance: float = 0.05  # m, between points of non-adjacent links
     terminate_on_self_collision: bool = False
     # False: theta_tar in s_c is always the identity frame's value (task 1's constant), so the capture critic frozen
-    # after task 1 reads task-2 states in distribution (README, "Environment"); no reward or success uses theta_tar
+    # after task 1 reads task-2 states in distribution (docs/environment.md); no reward or success uses theta_tar
     observe_capture_orientation: bool = False
     # matmul precision of physics, controller and observations (jax.default_matmul_precision); the networks keep
     # the device default (TF32 on recent GPUs). No effect on CPU.
     physics_precision: str = "highest"
     # task 2: every action first passes planner.shield, the detour planner's barrier on the link points' box
-    # clearance, a safety filter under any policy (not in the paper; README, "Environment")
+    # clearance, a safety filter under any policy (not in the paper; docs/environment.md)
     shield: bool = False
     task: tasks.TaskConfig = tasks.TaskConfig()
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 
 import jax
@@ -51,6 +52,48 @@ def load(path: pathlib.Path, step: int | None = None):
         return _restore_agents(mngr, run_dir, step)
     finally:
         mngr.close()  # orbax's background threads must stop before the interpreter exits
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """One seed's trained actor mu(s) from a run, deterministic: `policy(obs_c)` for a task-1 policy,
+    `policy(obs_c, obs_o)` for a task-2 one (s_c of eq. 30, s_o of eqs. 31-33, as `env.State` holds them); leading
+    batch axes are kept. Returns the action in [-1, 1]^6, the scaled ee body twist the env turns into a target
+    pose by eq. (29)."""
+
+    agent: td3.TD3State
+    task: int
+    step: int
+    config: Config
+
+    @property
+    def obs_o_size(self) -> int:
+        return env_lib.obs_o_size(self.config.env) if self.task == 2 else 0
+
+    def __call__(self, obs_c, obs_o=None) -> np.ndarray:
+        obs_c = np.asarray(obs_c, np.float32)
+        if obs_c.shape[-1:] != (env_lib.OBS_C_SIZE,):
+            raise ValueError(f"obs_c has shape {obs_c.shape}: its last axis must be s_c's {env_lib.OBS_C_SIZE}")
+        if self.task == 1:
+            obs_o = np.zeros(obs_c.shape[:-1] + (0,), np.float32)
+        elif obs_o is None or np.shape(obs_o)[-1:] != (self.obs_o_size,):
+            raise ValueError(f"a task-2 policy also takes obs_o, its last axis s_o's {self.obs_o_size} "
+                             f"(given: {None if obs_o is None else np.shape(obs_o)})")
+        return np.asarray(_deterministic_act(self.agent, obs_c, np.asarray(obs_o, np.float32), self.task == 2))
+
+
+@functools.partial(jax.jit, static_argnums=3)
+def _deterministic_act(agent, obs_c, obs_o, use_obstacle):
+    return td3.act(agent, obs_c, obs_o, jax.random.PRNGKey(0), 0.0, use_obstacle)
+
+
+def load_policy(run_dir: str | pathlib.Path, step: int | None = None, seed: int = 0) -> Policy:
+    """The deterministic policy of seed `seed` in the latest checkpoint (or checkpoint `step`) of a train.py run."""
+    cfg, task, step, agents = load(pathlib.Path(run_dir), step)
+    seeds = jax.tree.leaves(agents)[0].shape[0]
+    if not 0 <= seed < seeds:
+        raise EvalError(f"seed {seed}: the run trained seeds 0..{seeds - 1}")
+    return Policy(jax.tree.map(lambda x: x[seed], agents), task, step, cfg)
 
 
 def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
@@ -145,17 +188,20 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
     }
 
 
-def evaluate(path: pathlib.Path, episodes: int, task: int | None, seed: int, scenario: str,
-             step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
+def evaluate(path: str | pathlib.Path, episodes: int = 64, task: int | None = None, seed: int = 0,
+             scenario: str = "train", step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
              noise: float = 0.0, shield: bool = False) -> dict:
     """The report: per seed and overall statistics of the checkpoint's policies, acting with exploration noise of
     std `noise` (0: the deterministic policy mu(s)), through `planner.shield` where the config or `shield` asks.
     With `video`, the first `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4,
     else a PNG strip), and the report's "video" names the file written."""
+    if not (isinstance(episodes, int) and episodes >= 1):
+        raise EvalError(f"--episodes {episodes}: must be an integer >= 1")
     if not 1 <= video_episodes <= episodes:
         raise EvalError(f"--video-episodes {video_episodes}: must be between 1 and --episodes {episodes}")
     if not noise >= 0:
         raise EvalError(f"--noise {noise}: must be >= 0")
+    path = pathlib.Path(path)
     cfg, trained_task, step, agents = load(path, step)
     task = trained_task if task is None else task
     if task != trained_task:

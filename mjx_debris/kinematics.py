@@ -11,9 +11,9 @@ import jax
 import jax.numpy as jnp
 import jaxlie
 import numpy as np
-from mujoco import mjx
 
 from mjx_debris.model import Robot
+from mujoco import mjx  # after model, which imports it without Warp's messages
 
 
 def base_pose(robot: Robot, qpos: jnp.ndarray) -> jaxlie.SE3:

@@ -5,7 +5,9 @@ This is the one source of truth for indices: no other module hard-codes a qpos/q
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import pathlib
 import xml.etree.ElementTree as ET
 
@@ -13,9 +15,14 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
 
-DEFAULT_MJCF = pathlib.Path(__file__).resolve().parent.parent / "models" / "space_iiwa14.xml"
+with contextlib.redirect_stdout(io.StringIO()):  # mujoco.mjx prints two lines where its optional Warp backend is absent
+    from mujoco import mjx
+
+_HERE = pathlib.Path(__file__).resolve().parent
+# models/space_iiwa14.xml: package data inside an installed wheel, the top-level models/ folder of a source tree
+DEFAULT_MJCF = next((p for p in (_HERE / "models", _HERE.parent / "models") if (p / "space_iiwa14.xml").is_file()),
+                    _HERE / "models") / "space_iiwa14.xml"
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 LINK_BODIES = tuple(f"link{i}" for i in range(1, 8))
 INTEGRATORS = {"euler": "Euler", "rk4": "RK4", "implicitfast": "implicitfast"}
@@ -32,7 +39,7 @@ class ModelConfig:
     base_size: float = 1.0  # edge of the cubic spacecraft base (m)
     base_mass: float = 100.0  # kg
     timestep: float = 0.005  # physics step (s)
-    integrator: str = "rk4"  # one of INTEGRATORS; Euler drifts momentum ~50x more (README, "Model")
+    integrator: str = "rk4"  # one of INTEGRATORS; Euler drifts momentum ~50x more (docs/model.md)
     contacts: bool = False  # physics contacts between link capsules (the paper uses point distances)
     joint_limits: bool = True  # iiwa14 position limits as MuJoCo limit constraints
     # Newton solver caps (MuJoCo's defaults are 100 and 50). Under vmap the solver's while_loop runs until the
@@ -40,7 +47,9 @@ class ModelConfig:
     # float64 C MuJoCo as 100/50 and ran 1.39x faster on a CPU (benchmarks/RESULTS.md, "Solver iterations").
     solver_iterations: int = 4
     solver_ls_iterations: int = 8
-    mjcf: str = str(DEFAULT_MJCF)
+    # an MJCF file with the same names (base, link1..7, ee, debris); empty: the packaged models/space_iiwa14.xml, so
+    # that a run's config names no folder of the clone or install that wrote it
+    mjcf: str = ""
 
     def problems(self) -> list[str]:
         """One line per invalid field (field, value, rule)."""
@@ -106,9 +115,14 @@ def _set(elem: ET.Element | None, what: str, **attrs: str) -> None:
         elem.set(k, v)
 
 
+def mjcf_path(config: ModelConfig) -> pathlib.Path:
+    """The MJCF file `config` names: `config.mjcf`, or the packaged model where that is empty."""
+    return pathlib.Path(config.mjcf) if config.mjcf else DEFAULT_MJCF
+
+
 def mjcf_text(config: ModelConfig) -> str:
-    """The MJCF of `config.mjcf` with the config's base size/mass, time step and switches written in."""
-    path = pathlib.Path(config.mjcf)
+    """The MJCF of `mjcf_path(config)` with the config's base size/mass, time step and switches written in."""
+    path = mjcf_path(config)
     if not path.is_file():
         raise ModelError(f"MJCF file not found: {path}")
     try:
@@ -213,7 +227,7 @@ def load(config: ModelConfig = ModelConfig()) -> Robot:
     try:
         m = mujoco.MjModel.from_xml_string(mjcf_text(config))
     except ValueError as e:
-        raise ModelError(f"MuJoCo rejected {config.mjcf}: {e}") from None
+        raise ModelError(f"MuJoCo rejected {mjcf_path(config)}: {e}") from None
     idx = _indices(m)
     _check_tree(m, idx)
     axes, poses = _zero_configuration(m, idx)

@@ -13,6 +13,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _empty(ax, message: str) -> None:
+    """The figure's empty state, said in its middle."""
+    ax.text(0.5, 0.5, message, transform=ax.transAxes, ha="center", va="center", fontsize=12, color="grey")
+
+
 def _series(history: list[dict], task: int, key: str):
     rows = [h for h in history if h["task"] == task]
     if not rows:
@@ -35,6 +40,8 @@ def reward_figure(history: list[dict], task: int, path: pathlib.Path) -> pathlib
         ax.plot(x[ok, s], y[ok, s], lw=1, alpha=0.6, label=f"seed {s}")
     ended = np.isfinite(y).any(axis=1)  # epochs in which some seed finished an episode
     ax.plot(x.mean(axis=1)[ended], np.nanmean(y[ended], axis=1), color="black", lw=2, label="mean")
+    if not ended.any():
+        _empty(ax, f"no task-{task} episode has ended yet")
     ax.set_xlabel("episodes (per seed, all its envs)")
     ax.set_ylabel("capture reward per episode")
     ax.set_title(f"Task {task} capture reward")
@@ -67,6 +74,8 @@ def success_figure(history: list[dict], episodes_per_interval: int, path: pathli
     ax.set_xlabel(f"task-2 episodes per seed (bars: ranking intervals of >= E_p = {episodes_per_interval})")
     ax.set_ylabel("successful episodes (%)")
     ax.set_ylim(0, 100)
+    if not wins.sum():
+        _empty(ax, f"no task-2 episode succeeded in {done.sum():.0f}")
     ax.text(0.01, 0.97, f"all seeds, all intervals: {100 * wins.sum() / max(done.sum(), 1):.1f}% of "
             f"{done.sum():.0f} episodes", transform=ax.transAxes, va="top")
     ax.set_title("Task 2 success percentage with PER")
@@ -93,15 +102,18 @@ def solved_figure(panels: list[dict], success_bar: float, collision_bar: float, 
             solved = panel["solved"]["seeds"][s]
             if solved is not None:
                 ax.plot([solved["wall_seconds"]], [success_bar], "o", color=line.get_color())
-        ax.axhline(success_bar, color="grey", lw=0.8)
+        ax.axhline(success_bar, color="grey", lw=0.8, label=f"solved: success >= {success_bar:.0%}")
         if panel["collisions"] is not None:
-            ax.axhline(collision_bar, color="grey", lw=0.8, ls="--")
+            ax.axhline(collision_bar, color="grey", lw=0.8, ls="--", label=f"and collisions <= {collision_bar:.0%}")
+        if any(s is not None for s in panel["solved"]["seeds"]):
+            ax.plot([], [], "o", color="grey", label="a seed solved")
         every = panel["solved"]["all_seeds_wall_seconds"]
         dashed = " (dashed: debris collisions)" if panel["collisions"] is not None else ""
         status = "not every seed solved" if every is None else f"every seed solved at {every:.0f} s"
         ax.set_title(f"Task {panel['task']}{dashed}: {status}")
         ax.set_xlabel("wall-clock seconds since the start")
-        ax.set_ylabel(f"success rate, last {panel['window']} epochs' episodes")
+        rates = "rate (solid: success)" if panel["collisions"] is not None else "success rate"
+        ax.set_ylabel(f"{rates}, last {panel['window']} epochs' episodes")
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
     fig.tight_layout()

@@ -32,17 +32,43 @@ def validate(cfg: Config) -> None:
         raise RunError("invalid configuration:\n  " + "\n  ".join(bad))
 
 
+MARKER = ".mjx-debris-run"  # train.py's mark on every folder it writes: only such a folder is ever emptied
+# What train.py (and eval.py's default reports) write into a run folder: all that replacing a run removes
+RUN_OUTPUTS = (MARKER, "config.json", "metrics.jsonl", "metrics.csv", "summary.json", "checkpoints", "tensorboard",
+               "*.png", "eval_*.json")
+
+
+def has_checkpoint(out: pathlib.Path) -> bool:
+    """Whether `out/checkpoints` holds a finished checkpoint (orbax renames a step's folder to its number when done)."""
+    folder = out / "checkpoints"
+    return folder.is_dir() and any(p.name.isdigit() for p in folder.iterdir())
+
+
 def prepare_output(out: pathlib.Path, resume: bool, force: bool) -> None:
-    has_run = out.exists() and any(out.iterdir())
+    """Check `out` and make it ready: a run of train.py's with a checkpoint is replaced only with `force`, one that
+    stopped before its first checkpoint is started again, and a folder holding anything else is never touched."""
+    if out.exists() and not out.is_dir():
+        raise RunError(f"--out {out}: is a file; name a folder (new, empty, or a run of train.py's)")
     if resume:
-        if not (out / "checkpoints").is_dir():
-            raise RunError(f"--resume: no checkpoints in {out}")
+        if not has_checkpoint(out):
+            raise RunError(f"--resume: no checkpoints in {out}" + (
+                " (its run stopped before its first checkpoint: start it again without --resume)"
+                if (out / MARKER).is_file() else ""))
         return
-    if has_run and not force:
-        raise RunError(f"{out} already holds a run; pass --resume to continue it or --force to overwrite it")
-    if has_run:
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / MARKER).is_file():
+            raise RunError(f"--out {out}: holds files train.py did not write, which it never deletes (--force "
+                           "included); name a new or empty folder")
+        if has_checkpoint(out) and not force:
+            raise RunError(f"{out} already holds a run; pass --resume to continue it or --force to replace it")
+        for pattern in RUN_OUTPUTS:  # the user's own files in the folder stay
+            for path in out.glob(pattern):
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).write_text("a run folder of mjx-debris' train.py; --force replaces only its outputs\n")
+    except OSError as e:
+        raise RunError(f"--out {out}: cannot write there ({e.strerror or e})") from None
 
 
 def seed_mean(values) -> float:
@@ -111,17 +137,19 @@ class Logger:
 
 
 class Interrupt:
-    """SIGINT/SIGTERM set a flag; the loop checkpoints after the current epoch and exits."""
+    """SIGINT/SIGTERM set a flag: the loop checkpoints after the current epoch and exits, or, while it waits for a
+    program to compile (nothing owed yet), stops at once. A second signal raises KeyboardInterrupt."""
 
     def __init__(self):
-        self.requested = False
+        self.requested, self.name, self.waiting = False, "", False
         self._old = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def _handle(self, signum, _frame):
         if self.requested:  # a second Ctrl-C: stop now
             raise KeyboardInterrupt
-        self.requested = True
-        print(f"\n{signal.Signals(signum).name}: finishing this epoch and writing a checkpoint...", flush=True)
+        self.requested, self.name = True, signal.Signals(signum).name
+        if not self.waiting:
+            print(f"\n{self.name}: finishing this epoch and writing a checkpoint...", flush=True)
 
     def restore(self):
         for s, h in self._old.items():
@@ -222,12 +250,25 @@ def device_peak_gib() -> float | None:
     return None if peak is None else peak / 2**30
 
 
-def _progress(task: training.Task, h: dict, rate: float) -> str:
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else \
+        f"{seconds // 60}:{seconds % 60:02d}"
+
+
+def _rate(value: float, width: int, spec: str) -> str:
+    """A per-episode metric, or '-' in an epoch where no episode ended."""
+    return format(value, spec).rjust(width) if np.isfinite(value) else "-".rjust(width)
+
+
+def _progress(task: training.Task, h: dict, rate: float, eta_s: float) -> str:
     memory = "" if h["device_peak_gib"] is None else f" | peak {h['device_peak_gib']:.1f} GiB"
-    return (f"task {h['task']} epoch {h['epoch']:>5}/{task.epochs} | env steps {h['env_steps']:>11,} | "
-            f"{rate:>9,.0f} steps/s | success {seed_mean(h['success_rate']):.2f} | "
-            f"collision {seed_mean(h['collision_rate']):.2f} | return_c {seed_mean(h['return_c']):8.2f} | "
-            f"return_o {seed_mean(h['return_o']):7.2f}{memory}")
+    return (f"task {h['task']} epoch {h['epoch']:>5}/{task.epochs} | {_clock(h['wall_seconds'])} elapsed, "
+            f"ETA {_clock(eta_s)} | env steps {h['env_steps']:>11,} | {rate:>9,.0f} steps/s | "
+            f"success {_rate(seed_mean(h['success_rate']), 4, '.2f')} | "
+            f"collision {_rate(seed_mean(h['collision_rate']), 4, '.2f')} | "
+            f"return_c {_rate(seed_mean(h['return_c']), 8, '8.2f')} | "
+            f"return_o {_rate(seed_mean(h['return_o']), 7, '7.2f')}{memory}")
 
 
 _compile_threads: list[threading.Thread] = []
@@ -240,16 +281,17 @@ def compiling() -> bool:
 
 
 class CompileAhead:
-    """A task's epoch function, traced and compiled for its carry's shapes in a daemon thread, so that task 2
-    compiles while task 1 trains (an interrupted run exits without waiting for it). A task that follows another
-    (`after` given) gets its init compiled there too, beside its epoch, instead of between the tasks (31 s of the
-    38 s between them in a cold `--preset smoke` run on 2 CPU cores). Tracing holds the GIL, so a CompileAhead
-    given `after` starts tracing once that one has been traced, during its compile. Each traces from cleared JAX
-    caches: a program lowered after another one shares its cached pieces and comes out different, so that task
-    2's would miss the persistent compilation cache when a resume starts in task 2."""
+    """A task's epoch function and, for a task that starts afresh (`with_init`), its init, traced and compiled for
+    their inputs' shapes in a daemon thread: task 2 compiles while task 1 trains, and the main thread only waits,
+    so that it can report the wait and stop within a second on a signal (an interrupted run exits without waiting
+    for the thread). XLA compiles the epoch and the init at once, off the GIL. Tracing holds the GIL, so a
+    CompileAhead given `after` starts tracing once that one has been traced, during its compile. Each traces from
+    cleared JAX caches: a program lowered after another one shares its cached pieces and comes out different, so
+    that task 2's would miss the persistent compilation cache when a resume starts in task 2."""
 
-    def __init__(self, task: training.Task, after: CompileAhead | None = None):
-        self.task, self.init_ahead = task, after is not None
+    def __init__(self, task: training.Task, with_init: bool, after: CompileAhead | None = None):
+        self.task, self.with_init = task, with_init
+        self.phase = "waiting for task 1 to trace" if after is not None else "tracing"
         self._result = self._init = None
         self.traced = threading.Event()
         self._thread = threading.Thread(target=self._compile, args=(task, after), daemon=True)
@@ -260,14 +302,16 @@ class CompileAhead:
         try:
             if after is not None:
                 after.traced.wait()
+            self.phase = "tracing"
             jax.clear_caches()
             lowered = task.epoch_fn.lower(training.abstract_seeds(task))
-            init = task.init_fn.lower(*training.abstract_init_inputs(task)) if self.init_ahead else None
+            init = task.init_fn.lower(*training.abstract_init_inputs(task)) if self.with_init else None
             self.traced.set()
+            self.phase = "compiling with XLA"
             if init is None:
                 self._result = lowered.compile()
             else:
-                with concurrent.futures.ThreadPoolExecutor(1) as pool:  # XLA compiles both at once, off the GIL
+                with concurrent.futures.ThreadPoolExecutor(1) as pool:
                     init_compiled = pool.submit(init.compile)
                     self._result = lowered.compile()
                     self._init = init_compiled.result()
@@ -276,8 +320,33 @@ class CompileAhead:
         finally:
             self.traced.set()
 
+    def describe(self) -> str:
+        programs = "epoch and init" if self.with_init else "epoch"
+        return f"task {self.task.task}'s {programs} ({self.phase})"
+
     def ready(self) -> bool:
         return not self._thread.is_alive()
+
+    def wait(self, interrupt: Interrupt, started: float) -> bool:
+        """Block until compiled, printing which programs and the seconds so far (one line rewritten on a terminal,
+        a line every 15 s otherwise); False as soon as `interrupt` is requested."""
+        t0, shown, tty = time.perf_counter(), 0.0, sys.stdout.isatty()
+        interrupt.waiting = True
+        try:
+            while not self.ready() and not interrupt.requested:
+                self._thread.join(0.25)
+                waited = time.perf_counter() - t0
+                line = f"compiling {self.describe()}: {waited:.0f} s, {_clock(time.perf_counter() - started)} elapsed"
+                if tty:
+                    print(f"\r{line}   ", end="", flush=True)
+                elif waited - shown >= 15:
+                    print(line, flush=True)
+                    shown = waited
+            if tty:
+                print(flush=True)
+        finally:
+            interrupt.waiting = False
+        return not interrupt.requested
 
     def get(self):
         """The compiled epoch function (blocks until it is compiled; re-raises a failed compile)."""
@@ -287,10 +356,7 @@ class CompileAhead:
         return self._result
 
     def init_seeds(self, key: jax.Array, agents) -> training.Carry:
-        """`training.init_seeds` of the task: through its init compiled ahead (blocks until both are), or, for the
-        first task, jit's own compile alongside the epoch's."""
-        if not self.init_ahead:
-            return training.init_seeds(self.task, key, agents)
+        """`training.init_seeds` of the task through its init compiled here (blocks until both are compiled)."""
         self.get()
         return training.init_seeds(self.task, key, agents, self._init)
 
@@ -333,13 +399,10 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     for t in (1, 2):  # the tasks with epochs left (a resume of a finished run compiles nothing)
         epochs_left = start is None or start[0] < t or (  # the checkpoint's global epoch against task t's last
             start[0] == t and start[1] < sum(tasks[u].epochs for u in range(1, t + 1)))
-        if epochs_left:
-            compiled[t] = CompileAhead(tasks[t], after=compiled.get(t - 1))
+        if epochs_left:  # a task restored from the checkpoint needs no init
+            compiled[t] = CompileAhead(tasks[t], with_init=start is None or start[0] != t, after=compiled.get(t - 1))
     if len(compiled) == 2:
-        print("compiling the epoch functions of both tasks (minutes; task 2 compiles while task 1 trains)...",
-              flush=True)
-    elif compiled:
-        print(f"compiling the epoch function of task {min(compiled)} (minutes)...", flush=True)
+        print("compiling both tasks' programs: task 1's first, then task 2's while task 1 trains", flush=True)
     try:
         for task_id in (1, 2):
             task = tasks[task_id]
@@ -350,14 +413,17 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
                 if start[0] == task_id + 1 and start[1] == global_epoch:
                     agents = checkpoint.restore(mngr, start[1], training.abstract_seeds(task, agents)).agent
                 continue
+            if task_id in compiled and not compiled[task_id].wait(interrupt, started):
+                kept = (f"checkpoint {saved} holds the run so far; continue it with --resume" if saved is not None
+                        else "no epoch had run, so nothing was owed")
+                print(f"\n{interrupt.name} while compiling: stopped; {kept}", flush=True)
+                return {"interrupted": True, "checkpoint": saved}
             if start is not None and start[0] == task_id:
                 carry = checkpoint.restore(mngr, start[1], training.abstract_seeds(task, agents))
                 print(f"resumed task {task_id} at epoch {int(np.asarray(carry.epoch)[0])} from checkpoint "
                       f"{start[1]}", flush=True)
                 start = None
             else:
-                if task_id != min(compiled) and not compiled[task_id].ready():
-                    print(f"task {task_id}: waiting for its functions to finish compiling...", flush=True)
                 carry = compiled[task_id].init_seeds(k_task, agents)
             done_epochs = int(np.asarray(carry.epoch)[0])
             global_epoch = first_epoch + done_epochs
@@ -365,11 +431,13 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             updates = sum(cfg.train.updates_per_epoch for _ in history) * cfg.train.seeds
             skipped = sum(float(np.sum(h["skipped_updates"])) for h in history)
             epoch_fn = compiled[task_id].get() if task_id in compiled else None
+            durations = []  # this task's epochs in this process, for the ETA
             for epoch in range(done_epochs, task.epochs):
                 t0 = time.perf_counter()
                 carry, metrics = epoch_fn(carry)
                 h = _to_host(metrics)
                 dt = time.perf_counter() - t0
+                durations.append(dt)
                 global_epoch += 1
                 delta = cfg.train.steps_per_epoch * cfg.train.num_envs * cfg.train.seeds
                 env_steps += delta
@@ -384,7 +452,8 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
                 except OSError as e:
                     raise _stopped(f"could not write the metrics in {out}: {e.strerror or e}", out, saved) from None
                 if epoch < 3 or (epoch + 1) % max(1, task.epochs // 50) == 0 or epoch + 1 == task.epochs:
-                    print(_progress(task, h, delta / dt), flush=True)
+                    eta = (task.epochs - epoch - 1) * float(np.median(durations[1:] or durations))
+                    print(_progress(task, h, delta / dt, eta), flush=True)
                 last = epoch + 1 == task.epochs
                 failing = skipped > cfg.train.max_skipped_fraction * updates
                 if last or failing or interrupt.requested or (epoch + 1) % cfg.train.checkpoint_every == 0:

@@ -30,9 +30,29 @@ def cache_env(tmp_path_factory):
     return env
 
 
-def run(script, *args, env, **kw):
-    return subprocess.run([sys.executable, str(ROOT / script), *args], cwd=ROOT, capture_output=True, text=True,
+def run(script, *args, env, clone=ROOT, cwd=ROOT, **kw):
+    return subprocess.run([sys.executable, str(clone / script), *args], cwd=cwd, capture_output=True, text=True,
                           env=env, timeout=900, **kw)
+
+
+@pytest.fixture(scope="module")
+def second_clone(tmp_path_factory):
+    """train.py, eval.py, the package and its models copied to another folder, as another clone of the repo: its
+    scripts import the package beside them (sys.path[0]), so a run folder made by this one must work there too."""
+    clone = tmp_path_factory.mktemp("clone2")
+    for name in ("train.py", "eval.py"):
+        shutil.copy(ROOT / name, clone / name)
+    for name in ("mjx_debris", "models"):
+        shutil.copytree(ROOT / name, clone / name, ignore=shutil.ignore_patterns("__pycache__"))
+    return clone
+
+
+def moved(run_dir, to):
+    """The run folder moved elsewhere (its original stays for the other tests); nothing in it names the clone."""
+    shutil.copytree(run_dir, to)
+    written = [p.read_text() for p in (to / "config.json", *to.glob("checkpoints/*/meta/metadata"))]
+    assert written and all(str(ROOT) not in text for text in written)
+    return to
 
 
 def metric_lines(out):
@@ -59,6 +79,73 @@ def test_run_writes_every_output(finished_run):
     assert len(metric_lines(out)) == EPOCHS
     assert any((out / "tensorboard").iterdir())
     assert "task 2 epoch" in r.stdout and "steps/s" in r.stdout
+    assert (out / run_marker()).is_file()
+    progress = [line for line in r.stdout.splitlines() if " epoch " in line and "steps/s" in line]
+    assert progress and all("elapsed, ETA" in line and "nan" not in line for line in progress), progress
+
+
+def run_marker():
+    from mjx_debris.run import MARKER
+    return MARKER
+
+
+def test_sigterm_while_compiling_stops_within_seconds(tmp_path, cache_env):
+    """Nothing is owed while the programs compile (an empty compilation cache here): SIGTERM stops the run within
+    seconds, not after the compile; the folder it leaves holds no checkpoint, so --resume says to start it again
+    and a new run takes the folder without --force."""
+    from mjx_debris import run as run_lib
+
+    out = tmp_path / "t"
+    env = cache_env | {"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "empty_cache")}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY, "--out", str(out)], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = [proc.stdout.readline()]
+    while lines[-1] and "compiling" not in lines[-1]:  # (a line with the compile's start, or the end of stdout)
+        lines.append(proc.stdout.readline())
+    if "compiling" not in lines[-1]:
+        proc.kill()
+        pytest.fail("no compile line: " + "".join(lines) + proc.stderr.read()[-2000:])
+    time.sleep(1.0)
+    sent = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert time.perf_counter() - sent < 10, stdout
+    assert proc.returncode == 0, stderr[-3000:]
+    assert "SIGTERM while compiling: stopped" in stdout and '"interrupted": true' in stdout
+    assert (out / run_marker()).is_file() and not run_lib.has_checkpoint(out)
+    r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env)
+    assert r.returncode == 2 and "stopped before its first checkpoint" in r.stderr, r.stderr[-2000:]
+    run_lib.prepare_output(out, resume=False, force=False)  # what a new run does first: no --force needed
+
+
+def test_load_policy_acts_like_the_saved_actor(finished_run):
+    """The Python API: a run's task-2 policy is mu(concat(s_c, s_o)) of the saved actor (a NumPy forward pass of
+    its parameters: ReLU layers, tanh out), for one observation and for a batch; bad input is one clear error."""
+    import mjx_debris
+    from mjx_debris import env as env_lib, evaluate
+
+    policy = mjx_debris.load_policy(finished_run[0])
+    assert (policy.task, policy.step) == (2, EPOCHS)
+    rng = np.random.default_rng(0)
+    obs_c = rng.normal(size=(5, env_lib.OBS_C_SIZE)).astype(np.float32)
+    obs_o = rng.normal(size=(5, policy.obs_o_size)).astype(np.float32)
+    layers = policy.agent.actor_params["params"]
+    x = np.concatenate([obs_c, obs_o], axis=-1).astype(np.float64)
+    for i in range(len(layers) - 1):
+        x = np.maximum(x @ np.asarray(layers[f"hidden_{i}"]["kernel"]) + np.asarray(layers[f"hidden_{i}"]["bias"]), 0)
+    expected = np.tanh(x @ np.asarray(layers["out"]["kernel"]) + np.asarray(layers["out"]["bias"]))
+    batch = policy(obs_c, obs_o)
+    assert batch.shape == (5, 6)
+    np.testing.assert_allclose(batch, expected, atol=1e-5)
+    np.testing.assert_allclose(policy(obs_c[2], obs_o[2]), batch[2], atol=1e-6)
+    with pytest.raises(ValueError, match="also takes obs_o"):
+        policy(obs_c)
+    with pytest.raises(ValueError, match="last axis must be"):
+        policy(obs_c[:, :5], obs_o)
+    with pytest.raises(evaluate.EvalError, match="seed 3: the run trained seeds 0..0"):
+        mjx_debris.load_policy(finished_run[0], seed=3)
+    with pytest.raises(evaluate.EvalError, match="--episodes 0: must be an integer >= 1"):
+        evaluate.evaluate(finished_run[0], episodes=0)
 
 
 def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
@@ -249,13 +336,14 @@ def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_
     assert metric_lines(out) == metric_lines(reference)
 
 
-def test_resume_of_a_finished_run_traces_no_epoch(finished_run, tmp_path, cache_env):
+def test_resume_of_a_finished_run_traces_no_epoch(finished_run, tmp_path, cache_env, second_clone):
     """--resume on a run that ended restores its last checkpoint and writes the same summary without tracing an
-    epoch function (JAX_LOG_COMPILES names each function it traces; the epoch's is `sharded`)."""
+    epoch function (JAX_LOG_COMPILES names each function it traces; the epoch's is `sharded`), after the run folder
+    moved, from another clone."""
     reference, first = finished_run
-    out = tmp_path / "done"
-    shutil.copytree(reference, out)
-    r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env | {"JAX_LOG_COMPILES": "1"})
+    out = moved(reference, tmp_path / "done")  # and from another clone, in another working directory
+    r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env | {"JAX_LOG_COMPILES": "1"},
+            clone=second_clone, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "compiling" not in r.stdout and "sharded" not in r.stderr, r.stdout[-2000:]
     before, after = ({k: v for k, v in json.loads(x.stdout.strip().splitlines()[-1]).items()
@@ -282,14 +370,17 @@ def test_ctrl_c_writes_a_checkpoint_and_prints_the_resume_command(tmp_path, cach
     assert steps and max(steps) < EPOCHS
 
 
-def test_eval_reports_json(finished_run, cache_env):
-    """One eval.py run, with exploration noise; that the noise moves the same starts elsewhere through the same
-    compiled rollout is tests/test_learning.py's (in-process: another eval.py process would trace it all again)."""
-    out, _ = finished_run
-    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", env=cache_env)
+def test_eval_reports_json(finished_run, cache_env, second_clone, tmp_path):
+    """One eval.py run, with exploration noise, of the run moved elsewhere, from another clone and working
+    directory; that the noise moves the same starts elsewhere through the same compiled rollout is
+    tests/test_learning.py's (in-process: another eval.py process would trace it all again)."""
+    out = moved(finished_run[0], tmp_path / "moved" / "run")
+    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", env=cache_env, clone=second_clone, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     last = json.loads(r.stdout.strip().splitlines()[-1])
     assert last["episodes"] == 4 and last["task"] == 2 and last["noise"] == 0.1
+    header = next(line for line in r.stdout.splitlines() if "success_rate" in line)
+    assert "self_collision_rate" in header and "mean_time_to_capture_s" in header  # no name cut short
     assert 0 <= last["success_rate"] <= 1 and 0 <= last["collision_rate"] <= 1 and last["mean_final_distance"] > 0
     report = json.loads((out / "eval_train_noise0.1.json").read_text())
     assert len(report["per_seed"]) == 1 and "min_manipulability" in report["overall"] and report["noise"] == 0.1

@@ -16,6 +16,12 @@ from mjx_debris import config
 train_script = script("train.py")
 
 
+@pytest.fixture(autouse=True)
+def no_persistent_cache(monkeypatch):
+    """train.main switches JAX's persistent cache on for the whole process; these runs stop before compiling."""
+    monkeypatch.setattr(train_script.mjx_debris, "use_compilation_cache", lambda: None)
+
+
 def train(*args, cwd=ROOT):
     return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True,
                           text=True, timeout=120)
@@ -73,18 +79,69 @@ def test_bad_mjcf_is_one_clear_line(tmp_path, mjcf, message):
     assert not (tmp_path / "run").exists()
 
 
-def test_refuses_to_overwrite_a_run(tmp_path):
-    out = tmp_path / "run"
-    out.mkdir()
-    (out / "metrics.jsonl").write_text("precious\n")
-    r = train("--preset", "smoke", "--out", str(out))
-    assert r.returncode == 2 and "--resume" in r.stderr and "--force" in r.stderr
-    assert (out / "metrics.jsonl").read_text() == "precious\n"
+def run_folder(path, checkpoint: bool):
+    """A folder as train.py leaves it (its marker, outputs, a finished checkpoint or none), with a user's notes."""
+    from mjx_debris.run import MARKER
+    (path / "checkpoints" / ("3" if checkpoint else "3.orbax-checkpoint-tmp-1")).mkdir(parents=True)
+    (path / "tensorboard").mkdir()
+    for name in (MARKER, "config.json", "metrics.jsonl", "metrics.csv", "task2_success.png", "eval_train.json"):
+        (path / name).write_text("run output\n")
+    (path / "notes.txt").write_text("mine\n")
+    return path
 
 
-def test_resume_needs_checkpoints(tmp_path):
-    r = train("--preset", "smoke", "--out", str(tmp_path / "nothing"), "--resume")
-    assert r.returncode == 2 and "no checkpoints" in r.stderr
+def test_refuses_to_overwrite_a_run(tmp_path, capsys):
+    out = run_folder(tmp_path / "run", checkpoint=True)
+    code, err = main_in_process(capsys, "--preset", "smoke", "--out", str(out))
+    assert code == 2 and "--resume" in err and "--force" in err
+    assert (out / "metrics.jsonl").read_text() == "run output\n" and (out / "checkpoints" / "3").is_dir()
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_never_touches_a_folder_train_py_did_not_write(tmp_path, capsys, force):
+    """--out . --force in a repository must not wipe it: without train.py's marker, a non-empty folder is refused."""
+    (tmp_path / "notes.txt").write_text("mine\n")
+    (tmp_path / "metrics.jsonl").write_text("mine too\n")
+    code, err = main_in_process(capsys, "--preset", "smoke", "--out", str(tmp_path), *(["--force"] if force else []))
+    assert code == 2 and "did not write" in err and len(err.strip().splitlines()) == 1, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.jsonl", "notes.txt"]
+    assert (tmp_path / "notes.txt").read_text() == "mine\n"
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda p: p.write_text("a file\n"), "is a file"),
+    (lambda p: p.parent.joinpath("plain").write_text("a file\n"), "cannot write there"),
+])
+def test_out_that_is_no_folder_is_one_clear_line(tmp_path, capsys, make, message):
+    target = tmp_path / "out.txt"
+    make(target)
+    out = target if target.exists() else tmp_path / "plain" / "run"  # a folder inside a file
+    before = {p: p.read_text() for p in tmp_path.iterdir()}
+    code, err = main_in_process(capsys, "--preset", "smoke", "--out", str(out))
+    assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert {p: p.read_text() for p in tmp_path.iterdir()} == before
+
+
+def test_force_replaces_only_what_train_py_wrote(tmp_path):
+    from mjx_debris.run import MARKER, prepare_output
+    out = run_folder(tmp_path / "run", checkpoint=True)
+    prepare_output(out, resume=False, force=True)
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt"])
+    assert (out / "notes.txt").read_text() == "mine\n"
+
+
+def test_a_run_stopped_before_its_first_checkpoint_is_reused_without_force(tmp_path):
+    from mjx_debris.run import MARKER, RunError, prepare_output
+    out = run_folder(tmp_path / "run", checkpoint=False)
+    with pytest.raises(RunError, match="stopped before its first checkpoint"):
+        prepare_output(out, resume=True, force=False)
+    prepare_output(out, resume=False, force=False)
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt"])
+
+
+def test_resume_needs_checkpoints(tmp_path, capsys):
+    code, err = main_in_process(capsys, "--preset", "smoke", "--out", str(tmp_path / "nothing"), "--resume")
+    assert code == 2 and "no checkpoints" in err
 
 
 def test_presets_are_valid_and_default_is_the_paper():

@@ -12,7 +12,7 @@ import mjx_debris
 from jax._src import xla_bridge
 assert not xla_bridge.backends_are_initialized(), "import mjx_debris must not start a backend"
 print("FLAGS=" + os.environ["XLA_FLAGS"])
-from mjx_debris import model
+from mjx_debris import config, env, training
 import jax
 print("DEVICES=" + str(len(jax.devices("cpu"))))
 """
@@ -24,7 +24,8 @@ def run(xla_flags):
         env["XLA_FLAGS"] = xla_flags
     env["JAX_PLATFORMS"] = "cpu"
     out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
-    lines = dict(line.split("=", 1) for line in out.stdout.splitlines() if line.startswith(("FLAGS=", "DEVICES=")))
+    assert [line.split("=")[0] for line in out.stdout.splitlines()] == ["FLAGS", "DEVICES"], out.stdout  # no Warp
+    lines = dict(line.split("=", 1) for line in out.stdout.splitlines())
     return lines["FLAGS"], lines.get("DEVICES")
 
 
