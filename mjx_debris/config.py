@@ -89,7 +89,7 @@ class Config:
         return out
 
 
-SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x cheaper than RK4, see README "Model")
+SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x cheaper than RK4, see docs/model.md)
     model=ModelConfig(integrator="euler"),
     env=EnvConfig(episode_steps=20),
     td3=TD3Config(actor_hidden=(64, 64), capture_hidden=(64, 64), obstacle_hidden=(64, 64)),

@@ -81,7 +81,7 @@ def test_converges_from_random_starts(setup):
                          jnp.zeros(BATCH), *FAR_BOX)
     final_e = np.asarray(info["pose_error"][:, -1])
     final_p = np.asarray(info["position_error"][:, -1])
-    assert np.all(final_e < 1e-4), final_e  # settle time 4 s (README)
+    assert np.all(final_e < 1e-4), final_e  # settle time 4 s (docs/controller.md)
     assert np.all(final_p < 5e-3), final_p
 
 
@@ -113,7 +113,7 @@ def test_internal_motion_bounded_over_20_s(robot, setup):
         pos = pos + v * PERIODS * SUBSTEPS * robot.mjx.opt.timestep
         peak = max(peak, float(jnp.abs(info["internal_motion"]).max()))
         assert np.all(np.isfinite(np.asarray(info["pose_error"])))
-    assert peak < 0.5, peak  # rad/s, bound documented in README
+    assert peak < 0.5, peak  # rad/s, bound documented in docs/controller.md
     assert rollout.compiles() == 1  # one program for data made by mjx.forward (call 1) and by mjx.step (calls 2-5)
 
 
@@ -131,7 +131,7 @@ def test_singularity_field_keeps_manipulability_up(robot, setup):
     lam_on = np.asarray(info_on["manipulability"])
     lam_off = np.nan_to_num(np.asarray(info_off["manipulability"]), nan=0.0)  # NaN: the arm collapsed
     assert np.all(np.isfinite(lam_on)) and np.all(np.isfinite(np.asarray(info_on["pose_error"])))
-    assert lam_on.min() > 0.005, lam_on.min()  # floor documented in README
+    assert lam_on.min() > 0.005, lam_on.min()  # floor documented in docs/controller.md
     assert np.median(lam_off.min(axis=1)) < 0.5 * np.median(lam_on.min(axis=1))
     assert np.asarray(info_on["field_active"]).any()
 
