@@ -9,6 +9,8 @@ from mjx_debris.controller import ControllerConfig
 from mjx_debris.env import EnvConfig
 from mjx_debris.model import ModelConfig
 from mjx_debris.replay import ReplayConfig
+from mjx_debris.tasks import BEHIND as BEHIND_SCENES
+from mjx_debris.tasks import TaskConfig
 from mjx_debris.td3 import TD3Config
 
 
@@ -97,9 +99,11 @@ SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x che
     train=LoopConfig(num_envs=16, seeds=2, batch_size=128, steps_per_epoch=10, updates_per_epoch=10,
                      task1_episodes=480, task2_episodes=128, warmup_epochs=2, checkpoint_every=20),
 )
-GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py), not in the paper; RESULTS.md, "The
-    # guided recipe with the new detour": 76% success, 15% debris collisions in training on an H200, against 4%
-    env=EnvConfig(k_o4=100.0),  # a collision costs 10x the paper's k_o4
+BEHIND = Config(env=EnvConfig(task=TaskConfig(**BEHIND_SCENES)))  # the paper's method on the harder scene family
+GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py), not in the paper, on the behind
+    # scenes; RESULTS.md, "The guided recipe with the new detour": 76% success, 15% debris collisions in training on
+    # an H200, against 4%
+    env=EnvConfig(k_o4=100.0, task=TaskConfig(**BEHIND_SCENES)),  # a collision costs 10x the paper's k_o4
     td3=TD3Config(imitation_weight=2.0, imitate_planner=True),  # the planner's action on the actor's own states
     train=LoopConfig(task2_demo_epochs=40, task2_episodes=4000),  # 40 epochs of its demonstrations, then the actor
 )
@@ -112,7 +116,7 @@ SHIELDED = dataclasses.replace(  # the guided recipe on the scenes with the debr
                             task=dataclasses.replace(GUIDED.env.task, box_beyond_ee=True, candidates=512)),
     train=dataclasses.replace(GUIDED.train, task2_teacher="shielded_reach"),
 )
-PRESETS = {"paper": Config(), "smoke": SMOKE, "guided": GUIDED, "shielded": SHIELDED}
+PRESETS = {"paper": Config(), "behind": BEHIND, "smoke": SMOKE, "guided": GUIDED, "shielded": SHIELDED}
 
 
 def from_dict(cls, values: dict):

@@ -267,18 +267,21 @@ class Env:
         obs_o = jnp.concatenate([t.debris_pos, link_pts.reshape(-1), surf_pts.reshape(-1)])
         return obs_c, obs_o, (p_ee, link_pts, surf_pts)
 
-    def _start(self, key: jax.Array):
-        """A fresh episode: data, controller state, task state and observations."""
+    def start_scene(self, key: jax.Array) -> tuple[jnp.ndarray, tasks.TaskState]:
+        """A fresh episode's geometry (Section V): qpos with the arm near the dexterous HOME, and the task state."""
         k_phi, k_task = jax.random.split(key)
         p = self.cfg.start_perturbation
         phi = self.home + jax.random.uniform(k_phi, (7,), minval=-p, maxval=p)
         qpos = self.data0.qpos.at[self.robot.idx.arm_qpos].set(phi)
         if self.task == 1:
-            t = tasks.init_task1(k_task, self.cfg.task, self.center, self.shoulder)
-        else:
-            frames = K.forward_kinematics(self.robot, qpos)
-            t = tasks.init_task2(k_task, self.cfg.task, frames[-1, :3, 3], frames[1, :3, 3],
-                                 link_points(frames[:, :3, 3], self.cfg.n_l), self.base_half)
+            return qpos, tasks.init_task1(k_task, self.cfg.task, self.center, self.shoulder)
+        frames = K.forward_kinematics(self.robot, qpos)
+        return qpos, tasks.init_task2(k_task, self.cfg.task, frames[-1, :3, 3], frames[1, :3, 3],
+                                      link_points(frames[:, :3, 3], self.cfg.n_l), self.base_half, self.center)
+
+    def _start(self, key: jax.Array):
+        """A fresh episode: data, controller state, task state and observations."""
+        qpos, t = self.start_scene(key)
         d = mjx.forward(self.robot.mjx, self._write_mocap(self.data0.replace(qpos=qpos), t))
         obs_c, obs_o, _ = self.observe(d, t)
         return d, C.init_state(self.robot, d), t, obs_c, obs_o

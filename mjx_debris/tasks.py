@@ -11,15 +11,22 @@ ball the velocity is mirrored about that ball's normal. The capture frame keeps 
 away (PARKED) and is ignored.
 
 Task 2 (Section V.B): the capture point is static and rigidly attached to a rectangular box. It sits on a
-standoff of `capture_standoff` m in front of the centre of the box's +x face (a grapple fixture), so the
-ee can come within zeta of the point without its link points touching the box. The face normal n makes
-an angle beta in `face_angle` with the direction from the capture point back to the start ee, so the box
-lies partly across the straight line from the start ee to the point. `candidates` such placements are
-drawn and the first valid one is kept (valid: the segment start-ee -> point passes through the box, unless
-`line_blocked` is off, the arm's link points and the ee clear the box by `clearance`, the point is within
-`reach_radius` of the shoulder (joint 2), the box stays out of the spacecraft base, and with `box_beyond_ee` its
-centre is farther from the shoulder than the start ee); `TaskState.blocked`
-says whether one was. With `scene_seed` >= 0 every episode draws its candidates from that one seed, so the
+standoff of `capture_standoff` m in front of the box's +x face (a grapple fixture), so the ee can come within
+zeta of the point without its link points touching the box. The face normal n makes an angle beta in
+`face_angle` with the direction from the capture point back to the start ee, so the box lies partly across the
+straight line from the start ee to the point. `candidates` such placements are drawn and the first valid one
+is kept. Valid in both families: the arm's link points and the ee clear the box by `clearance`, the point is
+within `reach_radius` of the shoulder (joint 2), and the box stays out of the spacecraft base. The two scene
+families (`family`) differ in how the box obscures the path:
+- "partial" (default; the paper's "rotated to partially obscure the path"): the point lies anywhere on the face up
+  to `lateral_offset` of its half extents from the face centre, and inside task 1's workspace ball (where the
+  frozen Q_c trained). Each scene first draws whether its straight segment start-ee -> point passes through the box
+  (a share `through_share` of the scenes) or beside it, within `near_distance` of the box; where no candidate is of
+  that kind, one of the other kind is taken.
+- "behind" (the harder family of the first experiments): the point faces away at the face centre and the segment
+  always passes through the box (unless `line_blocked` is off); with `box_beyond_ee` the box centre is farther
+  from the shoulder than the start ee. `BEHIND` holds its geometry.
+`TaskState.blocked` says whether a valid placement was found. With `scene_seed` >= 0 every episode draws its candidates from that one seed, so the
 scene stays the same relative to the start ee (one reading of the paper's single task-2 environment, Fig. 3).
 Poses are [wxyz] quaternions and world-frame positions throughout.
 """
@@ -52,17 +59,22 @@ class TaskConfig:
 
     capture_speed: float = 0.02  # task 1 capture point speed (m/s, Section V.A)
     walk_turn: float = 0.5  # std of the Gaussian added to the unit velocity direction per agent step
-    workspace_radius: float = 0.2  # task 1: ball around the workspace centre the point stays in (m)
+    # task 1: ball around the workspace centre the point stays in (m); the partial family's task-2 points lie in it
+    workspace_radius: float = 0.35
     box_half_size: tuple[float, float, float] = (0.15, 0.25, 0.1)  # debris box half extents (m), as in the MJCF
     n_o: int = 26  # surface points T_k: the surface of an m^3 grid, 26 = corners + edge midpoints + face centres
     capture_standoff: float = 0.1  # task 2: capture point distance from the box face (m)
-    capture_distance: tuple[float, float] = (0.4, 0.55)  # task 2: start ee -> capture point (m)
-    face_angle: tuple[float, float] = (2.0, 2.8)  # task 2: beta, angle between face normal and point -> ee (rad)
+    capture_distance: tuple[float, float] = (0.2, 0.35)  # task 2: start ee -> capture point (m)
+    face_angle: tuple[float, float] = (1.8, 2.4)  # task 2: beta, angle between face normal and point -> ee (rad)
     reach_radius: float = 0.85  # both tasks: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
-    candidates: int = 128  # task-2 placements (task 1: start points) drawn per reset, the first valid is used
-    # task 2: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
-    # beside it (a weaker reading of the paper's "partially obscure the path")
+    candidates: int = 512  # task-2 placements (task 1: start points) drawn per reset, the first valid is used
+    family: str = "partial"  # task-2 scenes: "partial" or "behind" (module docstring)
+    through_share: float = 0.25  # partial: the share of scenes whose straight segment passes through the box
+    near_distance: float = 0.05  # partial: how close the others' segment comes to the box (m)
+    lateral_offset: float = 0.9  # partial: the point's offset from the face centre, as a fraction of its half extents
+    # behind: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
+    # beside it
     line_blocked: bool = True
     # task 1: draw the capture frame's orientation uniformly on SO(3) instead of the identity, so that Q_c, frozen
     # in task 2, has seen theta_tar vary (s_c shows it only with EnvConfig.observe_capture_orientation). Off by
@@ -92,9 +104,24 @@ class TaskConfig:
                 out.append(f"env.task.{name}={lo_hi}: must be (low, high) with 0 < low <= high")
         if not self.candidates >= 1:
             out.append(f"env.task.candidates={self.candidates}: must be >= 1")
+        if self.family not in FAMILIES:
+            out.append(f"env.task.family={self.family!r}: must be one of {', '.join(FAMILIES)}")
+        if not 0.0 <= self.through_share <= 1.0:
+            out.append(f"env.task.through_share={self.through_share}: must be in [0, 1]")
+        if not self.near_distance > 0:
+            out.append(f"env.task.near_distance={self.near_distance}: must be > 0")
+        if not 0.0 <= self.lateral_offset <= 1.0:
+            out.append(f"env.task.lateral_offset={self.lateral_offset}: must be in [0, 1]")
         if not self.scene_seed >= -1:
             out.append(f"env.task.scene_seed={self.scene_seed}: must be -1 (a new scene each episode) or a seed >= 0")
         return out
+
+
+FAMILIES = ("partial", "behind")
+# The behind family as the first experiments drew it (and --preset shielded trains on): points 0.40-0.55 m out,
+# the capture face turned 115-160 deg away, task 1 in a 0.2 m ball
+BEHIND = {"family": "behind", "workspace_radius": 0.2, "capture_distance": (0.4, 0.55), "face_angle": (2.0, 2.8),
+          "candidates": 128}
 
 
 @struct.dataclass
@@ -193,6 +220,7 @@ def advance_task1(key: jax.Array, cfg: TaskConfig, state: TaskState, center: jnp
 def _placement(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray):
     """One task-2 candidate: capture point, box centre and box quaternion."""
     k_u, k_dist, k_w, k_beta, k_roll = jax.random.split(key, 5)
+    k_offset = jax.random.fold_in(key, 5)  # (a sixth split would change the behind family's draws)
     u = _random_unit(k_u)  # start ee -> capture point
     point = start_ee + jax.random.uniform(k_dist, minval=cfg.capture_distance[0], maxval=cfg.capture_distance[1]) * u
     w = _unit(jnp.cross(u, _random_unit(k_w)))
@@ -201,18 +229,31 @@ def _placement(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray):
     y0 = _unit(jnp.cross(normal, w))
     roll = jax.random.uniform(k_roll, maxval=2 * jnp.pi)
     y = jnp.cos(roll) * y0 + jnp.sin(roll) * jnp.cross(normal, y0)
-    rot = jnp.stack([normal, y, jnp.cross(normal, y)], axis=1)
+    z = jnp.cross(normal, y)
+    rot = jnp.stack([normal, y, z], axis=1)
     centre = point - (cfg.box_half_size[0] + cfg.capture_standoff) * normal
+    if cfg.family == "partial":  # the point anywhere on the face, not only at its centre
+        offset = cfg.lateral_offset * jax.random.uniform(k_offset, (2,), minval=-1.0, maxval=1.0)
+        centre = centre - offset[0] * cfg.box_half_size[1] * y - offset[1] * cfg.box_half_size[2] * z
     return point, centre, jaxlie.SO3.from_matrix(rot).wxyz
 
 
+def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, pos: jnp.ndarray, quat: jnp.ndarray, half_size,
+                         samples: int = 33) -> jnp.ndarray:
+    """The smallest signed distance (`box_distance`) of the segment a -> b to the box, over `samples` evenly spaced
+    points (1 cm apart on a 0.32 m segment): how near the straight path comes to the box (Section V.B)."""
+    t = jnp.linspace(0.0, 1.0, samples)[:, None]
+    return box_distance(a + t * (b - a), pos, quat, half_size).min()
+
+
 def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder: jnp.ndarray,
-               link_points: jnp.ndarray, base_half: float) -> TaskState:
-    """Task 2 start (Section V.B): static capture point on the rotated box that lies across the line from
-    the start ee; the first valid of `cfg.candidates` placements (module docstring), drawn from `key`, or from
-    `cfg.scene_seed` when that is >= 0."""
+               link_points: jnp.ndarray, base_half: float, center: jnp.ndarray) -> TaskState:
+    """Task 2 start (Section V.B): static capture point on the rotated box that lies across or beside the line from
+    the start ee; the first valid of `cfg.candidates` placements of `cfg.family` (module docstring), drawn from `key`,
+    or from `cfg.scene_seed` when that is >= 0; `center`: task 1's workspace centre."""
     if cfg.scene_seed >= 0:
         key = jax.random.PRNGKey(cfg.scene_seed)
+    through = jax.random.uniform(jax.random.fold_in(key, 1)) < cfg.through_share  # partial: this scene's kind
     points, centres, quats = jax.vmap(lambda k: _placement(k, cfg, start_ee))(jax.random.split(key, cfg.candidates))
     offsets = jnp.asarray(surface_offsets(cfg.box_half_size, 98))  # a denser grid for the base check
     arm = jnp.concatenate([link_points, start_ee[None]])
@@ -223,13 +264,21 @@ def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder:
         reach = jnp.linalg.norm(point - shoulder) <= cfg.reach_radius
         outside_base = jnp.abs(surface_points(centre, quat, offsets)).max(axis=1).min() > base_half + 0.05
         ok = clear & reach & outside_base
+        hits = segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size)
+        if cfg.family == "partial":  # (valid if it passes through, valid if it passes near)
+            near = segment_box_distance(start_ee, point, centre, quat, cfg.box_half_size) <= cfg.near_distance
+            ok &= jnp.linalg.norm(point - center) <= cfg.workspace_radius
+            return jnp.stack([ok & hits, ok & near & ~hits])
         if cfg.line_blocked:
-            ok &= segment_hits_box(start_ee, point, centre, quat, cfg.box_half_size)
+            ok &= hits
         if cfg.box_beyond_ee:
             ok &= jnp.linalg.norm(centre - shoulder) > start_reach
         return ok
 
     ok = jax.vmap(valid)(points, centres, quats)
+    if cfg.family == "partial":  # this scene's kind, or the other where no candidate is of it
+        use_through = jnp.where(through, ok[:, 0].any(), ~ok[:, 1].any())
+        ok = jnp.where(use_through, ok[:, 0], ok[:, 1])
     i = jnp.argmax(ok)
     return TaskState(capture_pos=points[i], capture_vel=jnp.zeros(3), capture_quat=quats[i], debris_pos=centres[i],
                      debris_quat=quats[i], blocked=ok[i])

@@ -149,7 +149,8 @@ def task1_walk(cfg: T.TaskConfig, centre, shoulder, keys, steps: int = 3000):
 
 def test_task1_random_walk_keeps_speed_and_ball():
     centre, shoulder = jnp.array([0.6, 0.0, 0.9]), jnp.array([0.0, 0.0, 0.86])
-    pos, vel = task1_walk(T.TaskConfig(), centre, shoulder, jax.random.key(3)[None])
+    cfg = T.TaskConfig(workspace_radius=0.2)
+    pos, vel = task1_walk(cfg, centre, shoulder, jax.random.key(3)[None])
     np.testing.assert_allclose(np.linalg.norm(vel, axis=1), 0.02, rtol=1e-5)
     radius = np.linalg.norm(pos - np.asarray(centre), axis=1)
     assert radius.max() <= 0.2 + 0.02 * 0.1 + 1e-6  # one step past the ball at most, then mirrored back
@@ -208,7 +209,7 @@ def task2_starts_from_home(robot, cfg: T.TaskConfig):
         jnp.asarray(E.HOME)))
     ee, shoulder = frames[-1, :3, 3], frames[1, :3, 3]
     links = E.link_points(frames[:, :3, 3], 3)
-    s = jax.jit(jax.vmap(lambda k: T.init_task2(k, cfg, ee, shoulder, links, 0.5)))(
+    s = jax.jit(jax.vmap(lambda k: T.init_task2(k, cfg, ee, shoulder, links, 0.5, ee)))(
         jax.random.split(jax.random.key(7), 256))
     hits = jax.vmap(lambda p, c, q: T.segment_hits_box(ee, p, c, q, cfg.box_half_size))(
         s.capture_pos, s.debris_pos, s.debris_quat)
@@ -218,10 +219,10 @@ def task2_starts_from_home(robot, cfg: T.TaskConfig):
 
 
 def test_task2_box_lies_across_the_start_line(robot):
-    """Over 256 resets from HOME, the box crosses the segment start ee -> capture point in >= 98% (measured
-    100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff, and
-    the arm starts clear of the box."""
-    cfg = T.TaskConfig()
+    """The behind family: over 256 resets from HOME, the box crosses the segment start ee -> capture point in >= 98%
+    (measured 100% with 128 candidates; a single draw is valid ~8% of the time), the point sits on the standoff,
+    and the arm starts clear of the box."""
+    cfg = T.TaskConfig(**T.BEHIND)
     s, ee, hits, clear, _ = task2_starts_from_home(robot, cfg)
     blocked = np.asarray(s.blocked)
     assert blocked.mean() >= 0.98, blocked.mean()
@@ -238,7 +239,7 @@ def test_task2_line_blocked_off_lets_the_box_lie_beside_the_line(robot):
     """With env.task.line_blocked off the first placement that meets the other conditions is kept: at face
     angles of 92-115 degrees most straight lines then miss the box (ad hoc over 128 env resets: 5% cross), while
     the arm still starts clear of it."""
-    cfg = T.TaskConfig(face_angle=(1.6, 2.0), line_blocked=False)
+    cfg = T.TaskConfig(**T.BEHIND | {"face_angle": (1.6, 2.0)}, line_blocked=False)
     s, _, hits, clear, _ = task2_starts_from_home(robot, cfg)
     valid = np.asarray(s.blocked)
     assert valid.mean() >= 0.98, valid.mean()
@@ -247,17 +248,17 @@ def test_task2_line_blocked_off_lets_the_box_lie_beside_the_line(robot):
 
 
 def test_task2_box_beyond_ee_keeps_the_box_out_in_front_of_the_arm(robot):
-    """With env.task.box_beyond_ee every valid placement of 256 resets from HOME has the box centre farther from
+    """Behind family: with env.task.box_beyond_ee every valid placement of 256 resets from HOME has the box centre farther from
     the shoulder than the start ee, and >= 98% are valid; without it a third or more of them are nearer."""
     def beyond(cfg):
         s, ee, _, _, shoulder = task2_starts_from_home(robot, cfg)
         farther = np.linalg.norm(np.asarray(s.debris_pos - shoulder), axis=1) > float(jnp.linalg.norm(ee - shoulder))
         return np.asarray(s.blocked), farther
 
-    valid, farther = beyond(T.TaskConfig(box_beyond_ee=True))
+    valid, farther = beyond(T.TaskConfig(**T.BEHIND, box_beyond_ee=True))
     assert valid.mean() >= 0.98, valid.mean()
     assert np.all(farther[valid])
-    valid, farther = beyond(T.TaskConfig())
+    valid, farther = beyond(T.TaskConfig(**T.BEHIND))
     assert (~farther[valid]).mean() > 0.33, (~farther[valid]).mean()
 
 

@@ -20,7 +20,7 @@ import pytest
 from conftest import ROOT, script
 
 from mjx_debris import env as env_lib, evaluate, model, tasks, video
-from mjx_debris.config import Config
+from mjx_debris.config import PRESETS, Config
 
 
 
@@ -225,12 +225,13 @@ def task2_placements(robot, task_cfg, n: int = 128):
     link_pts = env_lib.link_points(jnp.asarray(np.vstack([d.xpos[list(robot.idx.link_bodies)], ee])), 3)
     base_half = float(robot.mj.geom("base_box").size.max())
     sample = jax.vmap(lambda k: tasks.init_task2(k, task_cfg, jnp.asarray(ee, jnp.float32),
-                                                 jnp.asarray(shoulder, jnp.float32), link_pts, base_half))
+                                                 jnp.asarray(shoulder, jnp.float32), link_pts, base_half,
+                                                 jnp.asarray(ee, jnp.float32)))
     return jax.device_get(sample(jax.random.split(jax.random.PRNGKey(0), n))), ee
 
 
 def test_far_targets_draw_capture_points_beyond_the_trained_range(robot):
-    train_cfg, far_cfg = (evaluate.scenario_config(Config(), s).env.task for s in ("train", "far_targets"))
+    train_cfg, far_cfg = (evaluate.scenario_config(PRESETS["behind"], s).env.task for s in ("train", "far_targets"))
     centre = home_data(robot).site_xpos[robot.idx.ee_site]
     shoulder = home_data(robot).xpos[robot.idx.link_bodies[1]]
     walk = {}
@@ -257,7 +258,8 @@ def face_angles(t, ee) -> np.ndarray:
 
 
 def test_steep_obstacle_turns_the_box_further_across_the_path(robot):
-    train_cfg, steep_cfg = (evaluate.scenario_config(Config(), s).env.task for s in ("train", "steep_obstacle"))
+    train_cfg, steep_cfg = (evaluate.scenario_config(PRESETS["behind"], s).env.task
+                            for s in ("train", "steep_obstacle"))
     (train, ee), (steep, _) = task2_placements(robot, train_cfg), task2_placements(robot, steep_cfg)
     assert train.blocked.mean() > 0.95 and steep.blocked.mean() > 0.95
     beta_train, beta_steep = face_angles(train, ee)[train.blocked], face_angles(steep, ee)[steep.blocked]
