@@ -228,8 +228,8 @@ def controlled_step(robot: Robot, cfg: ControllerConfig, state: ControllerState,
                     g_target: jaxlie.SE3, target_twist: jnp.ndarray,
                     grad_obstacle: jnp.ndarray | None = None,
                     internal_rate: jnp.ndarray | None = None) -> tuple[mjx.Data, ControllerState, dict]:
-    """One physics step under the controller. `d` must hold the position stage of its qpos (mjx.forward
-    at reset; after an RK4 step, the last stage's kinematics, O(dt^2) from the new state)."""
+    """One physics step under the controller. `d` must hold the position stage of its qpos
+    (`kinematics.position_stage` at reset; after an RK4 step, the last stage's kinematics, O(dt^2) from the new state)."""
     if cfg.gradient_every_substep:
         state = refresh_gradient(robot, state, d)
     tau, state, info = control(robot, cfg, state, d, g_target, target_twist, grad_obstacle, internal_rate)

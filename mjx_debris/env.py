@@ -6,7 +6,7 @@ V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) f
 s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
 inside `step` (`step_batch`: of a batch, building fresh episodes only for the instances that finished; the
 same states). A 7th action entry, when given, is a commanded internal motion rate (rad/s; `controller.control`'s
-internal_rate, not in the paper): the agents of this package act with 6, `benchmarks/path_teacher.py` with 7.
+internal_rate, not in the paper): the agents of this package act with 6, `research/path_teacher.py` with 7.
 
 Choices the paper leaves open (GUIDE.md section 4):
 - theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of the
@@ -282,7 +282,7 @@ class Env:
     def _start(self, key: jax.Array):
         """A fresh episode: data, controller state, task state and observations."""
         qpos, t = self.start_scene(key)
-        d = mjx.forward(self.robot.mjx, self._write_mocap(self.data0.replace(qpos=qpos), t))
+        d = K.position_stage(self.robot, self._write_mocap(self.data0.replace(qpos=qpos), t))  # (all a start reads)
         obs_c, obs_o, _ = self.observe(d, t)
         return d, C.init_state(self.robot, d), t, obs_c, obs_o
 
