@@ -1,5 +1,5 @@
 """Scripted ee-twist policies that know the task: the straight line to the capture point, and a detour round
-the debris box (task 2). `benchmarks/scripted_baseline.py` measures them; `train.task2_demo_epochs` collects
+the debris box (task 2). `research/scripted_baseline.py` measures them; `train.task2_demo_epochs` collects
 task-2 demonstrations with the detour.
 
 Both send the ee body twist a proportional law asks for: linear part gain * (goal - P_ee) in the ee frame, in

@@ -1,9 +1,9 @@
-"""Per-seed tables of a run's metrics.csv: the learning numbers of benchmarks/RESULTS.md's end-to-end runs.
+"""Per-seed tables of a run's metrics.csv: the learning numbers of research/NOTEBOOK.md's end-to-end runs.
 
-Usage: python -m benchmarks.seed_table METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
-       python -m benchmarks.seed_table METRICS_CSV --task 2 --window 25
-       python -m benchmarks.seed_table METRICS_CSV --task 2 --spans 3-42 43-157 133-157
-       python -m benchmarks.seed_table METRICS_CSV --figures DIR
+Usage: mjx-debris-seed-table (or python -m mjx_debris.seed_table) METRICS_CSV [--task 1] [--epochs 10 20 30 40 50] [--keys success_rate ...]
+       python -m mjx_debris.seed_table METRICS_CSV --task 2 --window 25
+       python -m mjx_debris.seed_table METRICS_CSV --task 2 --spans 3-42 43-157 133-157
+       python -m mjx_debris.seed_table METRICS_CSV --figures DIR
 
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each

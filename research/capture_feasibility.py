@@ -1,5 +1,5 @@
 """Does a collision-free capture configuration exist? For the first task-2 scene of each env (the paper preset's
-scenes, the same keys as benchmarks/scripted_baseline.py), a multi-start SLSQP search (SciPy) for arm angles within
+scenes, the same keys as research/scripted_baseline.py), a multi-start SLSQP search (SciPy) for arm angles within
 the joint limits that put the ee on the capture point with every link point of eq. (33) more than k_o5 + `margin`
 from every surface point of eq. (32) (the collision test of eq. (38) that ends an episode). The base moves with
 the arm as the first-order zero-momentum coupling of eqs. (4)-(5) from the start (`kinematics.coupled_qpos`).
@@ -8,7 +8,7 @@ scene with one may still be. As a lower bound on the paths, it also checks the s
 start angles to the configuration found.
 
 Prints how many scenes have such a configuration, and next to it the detour planner's outcome per scene.
-Usage: python -m benchmarks.capture_feasibility [--envs 256] [--seed 0] [--starts 24] [--margin 0.01]
+Usage: python -m research.capture_feasibility [--envs 256] [--seed 0] [--starts 24] [--margin 0.01]
        [--box-beyond-ee --reach-radius 0.75]
 """
 
@@ -24,7 +24,7 @@ import numpy as np
 from scipy import optimize
 
 from benchmarks.common import device_name
-from benchmarks.scripted_baseline import first_episodes
+from research.scripted_baseline import first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import env as E
 from mjx_debris import kinematics as K

@@ -1,7 +1,7 @@
 """Along the deterministic task-2 episodes of a saved actor: where do the actor and the two critic parts of eq. (41)
 point, step by step?
 
-Usage: python -m benchmarks.critic_gradient_probe RUN_DIR [--step N] [--starts 32] [--seed-index 0]
+Usage: python -m research.critic_gradient_probe RUN_DIR [--step N] [--starts 32] [--seed-index 0]
 RUN_DIR is a train.py output; --step picks a task-2 checkpoint (default: the latest). From `--starts` fresh task-2
 starts the actor acts without noise. At chosen steps, over the episodes still running, it prints the medians of: the
 distance to the capture point and the obstacle distance of eq. (38); the norm of the actor's linear twist and its
@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
+from research.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
 from mjx_debris import model, planner, td3
 

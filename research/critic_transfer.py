@@ -1,10 +1,10 @@
 """Does the task-1 capture critic, frozen for task 2, point the ee at the capture point in task-2 states?
 
-Usage: python -m benchmarks.critic_transfer RUN_DIR [--step N] [--starts 256] [--actions 1024] [--seed-index 0]
+Usage: python -m research.critic_transfer RUN_DIR [--step N] [--starts 256] [--actions 1024] [--seed-index 0]
 RUN_DIR is a train.py output; --step picks a checkpoint taken at the end of task 1 (default: the latest). For
 `--starts` fresh episode starts of each task: the best of `--actions` random actions under min(Q_c1, Q_c2) and
 the task-1 actor's action, each as the cosine between its linear twist and the ee-frame direction to the capture
-point; and how often Q_c prefers the straight-line action of benchmarks/scripted_baseline.py to its opposite.
+point; and how often Q_c prefers the straight-line action of research/scripted_baseline.py to its opposite.
 Task 2 is probed twice: with theta_tar (s_c[32:35]) following the capture frame
 (`EnvConfig.observe_capture_orientation=True`) and showing task 1's identity frame (False, the default).
 In task 2 the new actor learns its capture term only from this frozen critic (eq. 41), so it should point at
@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine, load_agent, min_q, probe_parser
+from research.probe_cli import linear_cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
 from mjx_debris import kinematics as K, model, planner
 

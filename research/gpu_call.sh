@@ -51,12 +51,12 @@
 #            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
 #            a run trained through the shield (and so evaluated through it) 256 episodes a seed without noise, then 128
 #            with training's exploration noise (0.1): the next call on the machine that ran one of those parts
-#   variants: benchmarks/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
+#   variants: research/teacher_variants.py, 64 detour settings on the 256 first task-2 scenes of seed 0 with the
 #            selecting teacher over the first 16 (every 10 steps, rollouts of 40; two thirds of the limit), then the 64
 #            on seed 1's (a third; per-scene outcomes as variants_seedS.npz): what the best of K settings reaches
 #   epoch:   the epoch profile of the default config (its pieces also from the carry after one epoch), then the
 #            learner at minibatch 256 against its bare-MLP ceiling (two thirds and a third of the limit)
-# Usage on the device:  bash benchmarks/gpu_call.sh PART [SECONDS]   (PART one of $parts below; limit for the part: 520)
+# Usage on the device:  bash research/gpu_call.sh PART [SECONDS]   (PART one of $parts below; limit for the part: 520)
 # The part's log (for default, seed1, scaled and the guided training parts also the run's metrics.csv, summary.json,
 # time_to_solve.png and task2_success.png, as PART_FILE) comes back in $OUT;
 # the table lines are printed.
@@ -146,9 +146,9 @@ case $part in
                  echo "== eval.py $run $flags"
                  timeout $((limit / ${#evals[@]})) python eval.py "$run" $flags
                done >"$out/guided-eval.log" 2>&1 ;;
-  variants) { timeout $((limit * 2 / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 0 --variants 64 \
+  variants) { timeout $((limit * 2 / 3)) python -m research.teacher_variants --envs 256 --seed 0 --variants 64 \
                 --select-every 10 --horizon 40 --select 16 --save "$out/variants_seed0.npz"
-              timeout $((limit / 3)) python -m benchmarks.teacher_variants --envs 256 --seed 1 --variants 64 \
+              timeout $((limit / 3)) python -m research.teacher_variants --envs 256 --seed 1 --variants 64 \
                 --save "$out/variants_seed1.npz"
             } >"$out/variants.log" 2>&1 ;;
   epoch) { timeout $((limit * 2 / 3)) python -m benchmarks.epoch_profile --epochs 3

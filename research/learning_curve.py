@@ -1,6 +1,6 @@
 """Task-1 learning curve on a small config: deterministic evaluation of the policy every 50 epochs.
 
-Usage: python -m benchmarks.learning_curve [--k-c1 10] [--epochs 200] [--hidden 64] [--num-envs 16] [--updates 40]
+Usage: python -m research.learning_curve [--k-c1 10] [--epochs 200] [--hidden 64] [--num-envs 16] [--updates 40]
 The smoke preset with 1 seed, `--num-envs` envs, (hidden, hidden) networks, batch 256, `--updates` updates per
 epoch, a 1000-row buffer per env and 4 warm-up epochs (the config of tests/test_learning.py at the defaults).
 Every 50 epochs the deterministic policy runs 32 episodes from fixed starts (`evaluate.rollout`); prints

@@ -1,6 +1,6 @@
 """Which way round the debris box do the task-2 critics and actor point, at task-2 starts?
 
-Usage: python -m benchmarks.obstacle_critic_probe RUN_DIR [--step N] [--starts 256] [--seed-index 0] [--min-gap 1e-3]
+Usage: python -m research.obstacle_critic_probe RUN_DIR [--step N] [--starts 256] [--seed-index 0] [--min-gap 1e-3]
 RUN_DIR is a train.py output; --step picks a task-2 checkpoint (default: the latest). For `--starts` fresh task-2
 starts it compares two actions of mjx_debris.planner (default settings): the straight line at the capture point and
 the detour planner's. The oracle is one agent step of the env: which of the two leaves the arm farther from the box
@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
+from research.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
 from mjx_debris import env as E
 from mjx_debris import model, planner, td3
 

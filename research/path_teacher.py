@@ -1,5 +1,5 @@
 """A teacher that plans the path, then steers the ee along it. For the first task-2 scene of each env (the paper
-preset's scenes, the same keys as benchmarks/scripted_baseline.py), gradient descent (Adam) on a path of
+preset's scenes, the same keys as research/scripted_baseline.py), gradient descent (Adam) on a path of
 `waypoints` arm configurations from the start angles, from `starts` initial guesses (the start itself, then straight
 lines to random angles within the joint limits), minimizing a penalty: path length, the link points of eq. (33)
 (at the waypoints and the segments' midpoints) nearer the box than `safe` (`tasks.box_distance`), the ee's distance
@@ -19,7 +19,7 @@ a path is planned again every so many steps, warm-started from the current one (
 
 Prints how many paths were found and the episodes' outcomes split by that (with `--trace`, the joint error to the
 path and its part along the self-motion); last, one JSON line.
-Usage: python -m benchmarks.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
+Usage: python -m research.path_teacher [--envs 256] [--seed 0] [--waypoints 8] [--iters 200] [--starts 4]
        [--safe 0.08] [--segment-steps 8] [--gain 2.0] [--barrier 2.0] [--k-lambda K] [--internal-rate]
        [--trace] [--handover] [--replan-at STEP | --replan-every STEPS] [--replan-waypoints 4]
        [--replan-iters N] [--replan-starts N] [--barrier-safe M] [--save FILE]
@@ -36,9 +36,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from benchmarks.capture_feasibility import arm_geometry, scene_of
+from research.capture_feasibility import arm_geometry, scene_of
 from benchmarks.common import device_name
-from benchmarks.scripted_baseline import episode_start, first_episode_steps, first_episodes
+from research.scripted_baseline import episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
 from mjx_debris import env as E

@@ -2,7 +2,7 @@
 paper preset's scenes), the timeouts summarised: distance and its progress, the link point nearest the box, how much
 of the action the barrier leaves, manipulability, the capture point's distance from the shoulder.
 
-Usage: python -m benchmarks.planner_timeouts [--envs 256] [--seed 0] [--spin-weight 0.1]
+Usage: python -m research.planner_timeouts [--envs 256] [--seed 0] [--spin-weight 0.1]
 """
 
 import argparse

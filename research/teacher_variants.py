@@ -1,5 +1,5 @@
 """How far does the detour's family reach? The first task-2 episode of each env (the paper preset's scenes, the keys
-of benchmarks/scripted_baseline.py) run under K settings of `planner.detour` at once: the package's own, then K - 1
+of research/scripted_baseline.py) run under K settings of `planner.detour` at once: the package's own, then K - 1
 drawn log-uniformly within the ranges of RANGES (the barrier's rate stays the package's). Per scene, the
 best of the K ("best of K": captured if any setting captured, else timed out if any did not collide, else
 collided) is what a teacher that may try every setting from the episode's start, in the simulator, and keep the
@@ -13,7 +13,7 @@ a collision last).
 
 Prints each setting's outcomes, best of K, the greedy picks; last, one JSON line. --save FILE writes the per-scene
 outcomes (npz: success, collided, closest (K, envs); the settings).
-Usage: python -m benchmarks.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
+Usage: python -m research.teacher_variants [--envs 256] [--seed 0] [--variants 64] [--variant-seed 0]
        [--range NAME LOW HIGH ...] [--episode-steps N] [--save FILE] [--chunk C] [--select-every R] [--horizon H]
        [--select K] [--select-only]
 """
@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.common import device_name
-from benchmarks.scripted_baseline import DETOUR_FLAGS, episode_start, first_episode_steps, first_episodes
+from research.scripted_baseline import DETOUR_FLAGS, episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import env as E
 from mjx_debris import model

@@ -170,8 +170,8 @@ def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
 
 
 def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
-    """benchmarks/seed_table.py rebuilds train.py's history from metrics.csv (per-seed lists, task and epoch)."""
-    from benchmarks.seed_table import history_from_csv
+    """mjx_debris/seed_table.py rebuilds train.py's history from metrics.csv (per-seed lists, task and epoch)."""
+    from mjx_debris.seed_table import history_from_csv
     from mjx_debris import run as run_lib
 
     history = [{"task": t, "epoch": e, "env_steps": 10 * e, "wall_seconds": 1.5 * e, "episodes": [4, 0],
@@ -186,7 +186,7 @@ def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
 
 
 def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
-    from benchmarks import seed_table
+    from mjx_debris import seed_table
     from mjx_debris import run as run_lib
 
     logger = run_lib.Logger(tmp_path, [])
@@ -204,7 +204,7 @@ def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
 def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, capsys):
     """Without a config.json beside metrics.csv, --preset names the run's config: the guided presets' 42 epochs of
     warm-up and demonstrations (all captured here) cannot solve task 2, and the actor's 10 after them (half) do not."""
-    from benchmarks import seed_table
+    from mjx_debris import seed_table
     from mjx_debris import run as run_lib
 
     logger = run_lib.Logger(tmp_path, [])
@@ -222,7 +222,7 @@ def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, cap
 def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     """--window: 3 of 4 episodes and 0 of 1 pool to 3 of 5, an epoch without episodes adds nothing, a window
     without any is NaN; --spans pools the epochs it names."""
-    from benchmarks.seed_table import pooled, windowed
+    from mjx_debris.seed_table import pooled, windowed
 
     nan = float("nan")
     rows = {1: {"episodes": [4, 0], "success_rate": [0.75, nan]}, 2: {"episodes": [1, 0], "success_rate": [0.0, nan]},
@@ -234,29 +234,6 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
     ((first, last, n, v, pooled_all),) = pooled(rows, "success_rate", [(1, 3)])  # --spans 1-3: 3 of 5 and 1 of 2
     assert (first, last, list(n)) == (1, 3, [5, 2]) and list(v) == pytest.approx([0.6, 0.5])
     assert pooled_all == pytest.approx(4 / 7)
-
-
-def test_teacher_variants_take_the_best_setting_of_each_scene():
-    """Best of K over 4 scenes: a capture by any setting counts, a scene counts as collided only when every setting
-    collided; the greedy picks take the setting with most new captures first; the drawn settings start with the
-    package's and stay in their ranges, the default ones or those given."""
-    from benchmarks import teacher_variants as tv
-    from mjx_debris import planner
-
-    success = np.array([[1, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 0]], bool)
-    collided = np.array([[0, 0, 1, 1], [1, 1, 0, 1], [0, 1, 0, 0]], bool)
-    assert tv.best_of(success, collided) == {"success": 0.75, "collision": 0.0, "timeout": 0.25}
-    assert tv.best_of(success[1:], collided[1:])["collision"] == 0.25  # scene 1 (scene 3: row 2 timed out)
-    assert tv.best_of(success[:2], collided[:2])["collision"] == 0.25  # scene 3: both rows collided
-    assert tv.greedy_picks(success, 3)[:2] == [0, 1]
-    settings = tv.draw_settings(50, seed=1)
-    assert settings.shape == (50, len(tv.NAMES))
-    assert list(settings[0]) == pytest.approx([planner.DETOUR[n] for n in tv.NAMES])
-    narrowed = {**tv.RANGES, "gain": (4.0, 5.0)}  # --range gain 4 5
-    for ranges, drawn in ((tv.RANGES, settings), (narrowed, tv.draw_settings(50, seed=1, ranges=narrowed))):
-        for j, name in enumerate(tv.NAMES):
-            low, high = ranges[name]
-            assert np.all((drawn[1:, j] >= low * (1 - 1e-6)) & (drawn[1:, j] <= high * (1 + 1e-6))), name
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
@@ -313,6 +290,8 @@ def test_a_checkpoint_written_before_a_field_existed_resumes_with_its_default():
     assert not run.matches_saved(saved, config.Config())  # another preset
     saved["env"]["shield"] = True
     assert not run.matches_saved(saved, cfg)
+    del saved["env"]["task"]["family"]  # a run from before the scene families drew the behind family's scenes
+    assert config.from_dict(config.Config, saved).env.task.family == "behind"
 
 
 def test_sigkill_then_resume_reproduces_the_uninterrupted_run(finished_run, tmp_path, cache_env):
