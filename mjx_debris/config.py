@@ -28,7 +28,9 @@ class LoopConfig:
     batch_size: int = 256  # minibatch N
     steps_per_epoch: int = 10  # K agent steps from every env per epoch
     updates_per_epoch: int = 640  # G gradient updates per epoch (a multiple of td3.policy_delay)
-    task1_episodes: int = 1500  # per seed, all envs together; the paper converged after ~1200
+    # per seed, all envs together; the paper converged after ~1200 in its 0.2 m-like region; the 0.35 m ball that covers
+    # task 2's points took up to 1,792 (research/NOTEBOOK.md, "The paper's learner on the partial scenes")
+    task1_episodes: int = 2500
     task2_episodes: int = 400  # per seed, all envs together; the paper converged after ~200-300
     warmup_epochs: int = 2  # uniform random actions before the actor acts (5,120 transitions per seed)
     # task-2 epochs after the warmup that act with the detour planner (mjx_debris/planner.py) plus exploration
@@ -99,13 +101,15 @@ SMOKE = Config(  # the whole pipeline in minutes on a CPU; Euler physics (4x che
     train=LoopConfig(num_envs=16, seeds=2, batch_size=128, steps_per_epoch=10, updates_per_epoch=10,
                      task1_episodes=480, task2_episodes=128, warmup_epochs=2, checkpoint_every=20),
 )
-BEHIND = Config(env=EnvConfig(task=TaskConfig(**BEHIND_SCENES)))  # the paper's method on the harder scene family
+# the paper's method on the harder scene family, with the task-1 budget of its 0.2 m ball (as every run on it had)
+BEHIND = Config(env=EnvConfig(task=TaskConfig(**BEHIND_SCENES)), train=LoopConfig(task1_episodes=1500))
 GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py), not in the paper, on the behind
     # scenes; RESULTS.md, "The guided recipe with the new detour": 76% success, 15% debris collisions in training on
     # an H200, against 4%
     env=EnvConfig(k_o4=100.0, task=TaskConfig(**BEHIND_SCENES)),  # a collision costs 10x the paper's k_o4
     td3=TD3Config(imitation_weight=2.0, imitate_planner=True),  # the planner's action on the actor's own states
-    train=LoopConfig(task2_demo_epochs=40, task2_episodes=4000),  # 40 epochs of its demonstrations, then the actor
+    # 40 epochs of its demonstrations, then the actor; task 1 in the behind family's 0.2 m ball
+    train=LoopConfig(task1_episodes=1500, task2_demo_epochs=40, task2_episodes=4000),
 )
 SHIELDED = dataclasses.replace(  # the guided recipe on the scenes with the debris in front of the arm, taught by the
     # straight line with the manipulability spin through the safety filter, every task-2 action through that filter;
@@ -122,6 +126,8 @@ PRESETS = {"paper": Config(), "behind": BEHIND, "smoke": SMOKE, "guided": GUIDED
 def from_dict(cls, values: dict):
     """Rebuild a (nested) config dataclass from `dataclasses.asdict` output read back from JSON."""
     defaults = cls()
+    if cls is TaskConfig and "family" not in values:  # written before the scene families: its scenes were "behind"
+        values = {**values, "family": "behind"}
     kwargs = {}
     for field in dataclasses.fields(cls):
         if field.name not in values:

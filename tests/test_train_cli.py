@@ -46,7 +46,7 @@ def main_in_process(capsys, *args) -> tuple[int, str]:
     (["--td3.tau", "0"], "td3.tau=0.0: must be in (0, 1]"),
     (["--train.updates-per-epoch", "7"], "train.updates_per_epoch=7: must be a multiple of td3.policy_delay=2"),
     (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
-    (["--num-envs", "2048"], "train.task1_episodes=1500: fewer than one episode per env (train.num_envs=2048)"),
+    (["--num-envs", "4096"], "train.task1_episodes=2500: fewer than one episode per env (train.num_envs=4096)"),
     (["--train.task2-demo-epochs", "-1"], "train.task2_demo_epochs=-1: must be an integer >= 0"),
     (["--train.task2-teacher", "oracle"],
      "train.task2_teacher='oracle': must be one of detour, shielded_line, shielded_reach"),
@@ -159,7 +159,7 @@ def test_flags_change_a_preset_field_and_keep_the_rest():
 
 
 def test_shielded_preset_is_the_measured_command():
-    """RESULTS.md's run of `--preset shielded` was this command line (benchmarks/gpu_call.sh guided-reach-shielded)."""
+    """RESULTS.md's run of `--preset shielded` was this command line (research/gpu_call.sh guided-reach-shielded)."""
     measured, _ = train_script.parse(["--preset", "guided", "--env.task.box-beyond-ee", "--env.task.candidates", "512",
                                       "--train.task2-teacher", "shielded_reach", "--env.shield"])
     assert config.PRESETS["shielded"] == measured != config.PRESETS["guided"]
