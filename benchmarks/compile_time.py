@@ -9,7 +9,7 @@ jaxpr equations (counted recursively through scan / while / cond / jit / custom_
 instructions (the optimized HLO of `compiled.as_text()`, fused computations' instructions included):
   raw physics  a lax.scan of vmapped `mjx.step` (+ `mjx.jac`) of the same model and integrator at num_envs
                (`benchmarks.mjx_ceiling.raw_rollout`), first and again last: the same-run reference
-  task T epoch `training.Task(cfg, robot, T).epoch_fn` on `training.abstract_seeds(task)`
+  task T epoch `compose.make_task(cfg, robot, T).epoch_fn` on `training.abstract_seeds(task)`
   task T init  with --init: `task.init_fn` on `training.abstract_init_inputs(task)` (the envs' first episodes,
                the buffers, task 2's critics), which `run.train` compiles when the task starts
   eval task T  with --eval: `evaluate.rollout` jitted as `evaluate.evaluate` does, --eval-episodes per seed, for
@@ -42,6 +42,7 @@ from mujoco import mjx
 
 from benchmarks.common import device_name
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
+from mjx_debris import compose
 from mjx_debris import config as config_lib
 from mjx_debris import controller, evaluate, kinematics, model, replay, td3, tasks, training
 from mjx_debris import env as env_lib
@@ -289,7 +290,7 @@ def main():
         raw("raw physics")
     tasks_, compiled, finishers = {}, {}, {}
     for t in a.tasks:
-        task = tasks_[t] = training.Task(cfg, robot, t)
+        task = tasks_[t] = compose.make_task(cfg, robot, t)
         carry = training.abstract_seeds(task)  # (traces init: before the clear_caches of measure)
         out, row = measure(f"task{t} epoch", task.epoch_fn, (carry,), result, a.parts, compile_now=not a.parallel)
         result[f"task{t}_lower_s"] = row["trace_s"] + row["lower_s"]  # the keys of earlier versions
@@ -349,7 +350,7 @@ def main():
     agents = None
     for t in a.tasks if a.epochs else ():
         if t == 2 and agents is None:
-            agents = training.init_seeds(training.Task(cfg, robot, 1), jax.random.PRNGKey(1)).agent
+            agents = training.init_seeds(compose.make_task(cfg, robot, 1), jax.random.PRNGKey(1)).agent
         carry = training.init_seeds(tasks_[t], jax.random.PRNGKey(0), agents if t == 2 else None)
         times = []
         for _ in range(a.epochs + 1):

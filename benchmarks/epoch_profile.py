@@ -22,6 +22,7 @@ import jax
 from benchmarks.common import compile_all, device_name, device_turn, time_compiled
 from benchmarks.env_throughput import env_rollout
 from benchmarks.mjx_ceiling import batch_data, raw_rollout
+from mjx_debris import compose
 from mjx_debris import config as config_lib
 from mjx_debris import model, training
 
@@ -30,7 +31,7 @@ def fresh_carry(task: training.Task) -> training.Carry:
     """The seeds' carry at the start of `task` (task 2's agents from a fresh task-1 carry): what a profile starts from."""
     agents = None
     if task.task == 2:
-        agents = training.init_seeds(training.Task(task.cfg, task.robot, 1), jax.random.PRNGKey(1)).agent
+        agents = training.init_seeds(compose.make_task(task.cfg, task.robot, 1), jax.random.PRNGKey(1)).agent
     return training.init_seeds(task, jax.random.PRNGKey(0), agents)
 
 
@@ -50,7 +51,7 @@ def main():
     if a.integrator:
         cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, integrator=a.integrator))
     robot = model.load(cfg.model)
-    task = training.Task(cfg, robot, a.task)
+    task = compose.make_task(cfg, robot, a.task)
     k_steps, g_updates = cfg.train.steps_per_epoch, cfg.train.updates_per_epoch
     seeds, envs = cfg.train.seeds, cfg.train.num_envs
     carry = fresh_carry(task)

@@ -27,6 +27,7 @@ import jax
 
 from benchmarks import epoch_profile, learner_throughput, step_anatomy
 from benchmarks.common import device_name, device_turn
+from mjx_debris import compose
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
 from mjx_debris import env as E
@@ -102,7 +103,7 @@ def epoch_piece(task_id: int):
     of its seeds (`epoch_profile.fresh_carry`)."""
     cfg = config_lib.PRESETS["paper"]
     robot = model.load(cfg.model)
-    task = training.Task(cfg, robot, task_id)
+    task = compose.make_task(cfg, robot, task_id)
     what = (f"default config, {cfg.train.seeds} seeds x {cfg.train.num_envs} envs, K={cfg.train.steps_per_epoch}, "
             f"G={cfg.train.updates_per_epoch}, {cfg.model.integrator}")
     return task.epoch_fn, (epoch_profile.fresh_carry(task),), what

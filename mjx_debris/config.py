@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from mjx_debris import planner
 from mjx_debris.controller import ControllerConfig
 from mjx_debris.env import EnvConfig
 from mjx_debris.model import ModelConfig
@@ -12,6 +11,9 @@ from mjx_debris.replay import ReplayConfig
 from mjx_debris.tasks import BEHIND as BEHIND_SCENES
 from mjx_debris.tasks import TaskConfig
 from mjx_debris.td3 import TD3Config
+
+
+TEACHERS = ("detour", "shielded_line", "shielded_reach")  # the names of planner.TEACHERS (guidance, not imported here)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,8 +54,8 @@ class LoopConfig:
                 out.append(f"train.{name}={value}: must be an integer > 0")
         if not 0.0 <= self.max_skipped_fraction <= 1.0:
             out.append(f"train.max_skipped_fraction={self.max_skipped_fraction}: must be in [0, 1]")
-        if self.task2_teacher not in planner.TEACHERS:
-            out.append(f"train.task2_teacher={self.task2_teacher!r}: must be one of {', '.join(planner.TEACHERS)}")
+        if self.task2_teacher not in TEACHERS:
+            out.append(f"train.task2_teacher={self.task2_teacher!r}: must be one of {', '.join(TEACHERS)}")
         for name in ("warmup_epochs", "task2_demo_epochs"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):

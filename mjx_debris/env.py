@@ -1,6 +1,6 @@
 """The debris-capture environment (paper Section IV.A-B, Section V): pure reset/step over a State pytree.
 
-One agent step: action a in [-1, 1]^6 (through `planner.shield` with EnvConfig.shield, task 2) -> ee body twist
+One agent step: action a in [-1, 1]^6 (through an action filter with EnvConfig.shield, task 2) -> ee body twist
 V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) from the current ee pose ->
 `substeps` controller/physics steps (controller.control_period) -> capture point moves (tasks) -> observations
 s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
@@ -213,7 +213,7 @@ class Env:
     """Pure reset/step closures over a robot and static configs; use jax.jit(env.step_batch) (or
     jax.jit(jax.vmap(env.step)), which builds a fresh episode for every instance at every step)."""
 
-    def __init__(self, robot: Robot, cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int):
+    def __init__(self, robot: Robot, cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int, action_filter=None):
         timestep = float(robot.mj.opt.timestep)
         self.substeps = max(1, round(cfg.control_period / timestep))
         bad = cfg.problems() + ctrl_cfg.problems() + ([] if task in (1, 2) else [f"env task={task}: must be 1 or 2"])
@@ -237,10 +237,12 @@ class Env:
         self.base_half = float(robot.mj.geom_size[base_geom].max())
         self.self_mask = jnp.asarray(self_collision_mask(cfg.n_l))
         self.twist_scale = jnp.asarray([cfg.max_linear_twist] * 3 + [cfg.max_angular_twist] * 3, jnp.float32)
-        self.shield = None
+        self.shield = None  # task 2 with cfg.shield: action_filter(self), a function (state, action) -> action
         if cfg.shield and task == 2:
-            from mjx_debris import planner  # (planner builds on this module)
-            self.shield = planner.shield(self)
+            if action_filter is None:
+                raise ValueError("env.shield=True: the env needs the action filter that carries it out "
+                                 "(compose.make_env passes planner.shield)")
+            self.shield = action_filter(self)
 
     @property
     def obs_o_size(self) -> int:
@@ -400,7 +402,8 @@ class Env:
         return after, k_reset
 
 
-def make_env(robot: Robot, env_cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int) -> Env:
+def make_env(robot: Robot, env_cfg: EnvConfig, ctrl_cfg: C.ControllerConfig, task: int, action_filter=None) -> Env:
     """The environment of eqs. (29)-(38) for task 1 or 2 of Section V; raises ValueError listing every
-    invalid field."""
-    return Env(robot, env_cfg, ctrl_cfg, task)
+    invalid field. `action_filter` (not in the paper): a function of the env that returns the filter every task-2
+    action passes through where `env_cfg.shield` is on (`planner.shield`; `compose.make_env` wires it in)."""
+    return Env(robot, env_cfg, ctrl_cfg, task, action_filter)

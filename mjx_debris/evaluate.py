@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mjx_debris import checkpoint, env as env_lib, model, sharding, td3, training, video as video_lib
+from mjx_debris import checkpoint, compose, env as env_lib, model, sharding, td3, training, video as video_lib
 from mjx_debris.config import Config, from_dict
 
 SCENARIOS = ("train", "far_targets", "light_base", "heavy_base", "steep_obstacle")
@@ -105,7 +105,7 @@ def _restore_agents(mngr, run_dir: pathlib.Path, step: int | None):
     except (checkpoint.CheckpointError, KeyError, TypeError) as e:
         raise EvalError(f"{run_dir}: corrupt checkpoint ({e})") from None
     one_device = sharding.make_mesh(jax.devices()[:1])  # restores any saved device count
-    like = training.abstract_seeds(training.Task(cfg, model.load(cfg.model), meta["task"], one_device))
+    like = training.abstract_seeds(compose.make_task(cfg, model.load(cfg.model), meta["task"], one_device))
     try:
         carry = checkpoint.restore(mngr, step, like)
     except checkpoint.CheckpointError as e:
@@ -192,7 +192,7 @@ def evaluate(path: str | pathlib.Path, episodes: int = 64, task: int | None = No
              scenario: str = "train", step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
              noise: float = 0.0, shield: bool = False) -> dict:
     """The report: per seed and overall statistics of the checkpoint's policies, acting with exploration noise of
-    std `noise` (0: the deterministic policy mu(s)), through `planner.shield` where the config or `shield` asks.
+    std `noise` (0: the deterministic policy mu(s)), through the shield (`compose.make_env`) where the config or `shield` asks.
     With `video`, the first `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4,
     else a PNG strip), and the report's "video" names the file written."""
     if not (isinstance(episodes, int) and episodes >= 1):
@@ -213,7 +213,7 @@ def evaluate(path: str | pathlib.Path, episodes: int = 64, task: int | None = No
     if shield:
         ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(ecfg.env, shield=True))
     robot = model.load(ecfg.model)
-    env = env_lib.make_env(robot, ecfg.env, ecfg.controller, task)
+    env = compose.make_env(robot, ecfg, task)
     seeds = jax.tree.leaves(agents)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
     run = jax.jit(lambda a, k, n: rollout(a, env, episodes, k, ecfg.env.episode_steps, poses=video is not None,

@@ -18,7 +18,7 @@ import time
 import jax
 import numpy as np
 
-from mjx_debris import checkpoint, model, plots, sharding, training
+from mjx_debris import checkpoint, compose, model, plots, sharding, training
 from mjx_debris.config import Config, from_dict
 
 
@@ -394,7 +394,7 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     key = jax.random.PRNGKey(cfg.train.seed)
     global_epoch, agents, saved = 0, None, mngr.latest_step()
     started = time.perf_counter()
-    tasks = {t: training.Task(cfg, robot, t) for t in (1, 2)}
+    tasks = {t: compose.make_task(cfg, robot, t) for t in (1, 2)}
     compiled = {}
     for t in (1, 2):  # the tasks with epochs left (a resume of a finished run compiles nothing)
         epochs_left = start is None or start[0] < t or (  # the checkpoint's global epoch against task t's last

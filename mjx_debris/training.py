@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from mjx_debris import env as env_lib
-from mjx_debris import planner, replay, sharding, td3
+from mjx_debris import replay, sharding, td3
 from mjx_debris.config import Config
 from mjx_debris.model import Robot
 
@@ -42,14 +42,22 @@ class Task:
     """The jit-compiled pieces of one curriculum task, for a fixed config; the envs are split over the devices of
     `mesh` (default: all devices, `sharding.make_mesh()`)."""
 
-    def __init__(self, cfg: Config, robot: Robot, task: int, mesh: jax.sharding.Mesh | None = None):
+    def __init__(self, cfg: Config, robot: Robot, task: int, mesh: jax.sharding.Mesh | None = None,
+                 action_filter=None, teacher=None):
+        """`action_filter`: see `env.make_env`; `teacher` (not in the paper): a function of the env that returns a
+        policy state -> action, which acts in train.task2_demo_epochs and labels for td3.imitate_planner (where the
+        config asks for either, `compose.make_task` passes `planner.TEACHERS[train.task2_teacher]`)."""
         self.cfg, self.robot, self.task = cfg, robot, task
         self.mesh = sharding.make_mesh() if mesh is None else mesh
-        self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task)
+        self.env = env_lib.make_env(robot, cfg.env, cfg.controller, task, action_filter)
         self.obs_o_dim = self.env.obs_o_size if task == 2 else 0
-        # acts in train.task2_demo_epochs and labels for td3.imitate_planner
-        self.demonstrator = planner.TEACHERS[cfg.train.task2_teacher](self.env) if task == 2 else None
         self.labelled = task == 2 and cfg.td3.imitate_planner  # transitions carry the demonstrator's action
+        self.demonstrator = None
+        if task == 2 and (cfg.train.task2_demo_epochs or self.labelled):
+            if teacher is None:
+                raise ValueError("train.task2_demo_epochs or td3.imitate_planner: task 2 needs a teacher "
+                                 "(compose.make_task passes the one train.task2_teacher names)")
+            self.demonstrator = teacher(self.env)
         episodes = cfg.train.task1_episodes if task == 1 else cfg.train.task2_episodes  # per seed, all its envs
         self.epochs = math.ceil(episodes * cfg.env.episode_steps / (cfg.train.steps_per_epoch * cfg.train.num_envs))
         self.update_blocks = cfg.train.updates_per_epoch // cfg.td3.policy_delay  # learn_step calls per epoch

@@ -26,6 +26,7 @@ from scipy import optimize
 from benchmarks.common import device_name
 from research.scripted_baseline import first_episodes
 from mjx_debris import config as config_lib
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import model
@@ -105,7 +106,7 @@ def main():
     geometry = {"box_beyond_ee": True} if a.box_beyond_ee else {}
     geometry |= {"reach_radius": a.reach_radius} if a.reach_radius is not None else {}
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    env = compose.make_env(model.load(cfg.model), cfg, 2)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     states = jax.jit(jax.vmap(env.reset))(keys)
     success, collided = (np.asarray(x, bool) for x in first_episodes(env, planner.detour(env), keys, cfg.td3.gamma)[:2])

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from research.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import model, planner, td3
 
@@ -56,7 +57,7 @@ def main():
     p.set_defaults(starts=32)
     a = p.parse_args()
     cfg, step, agent = load_agent(a, task=2)
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    env = compose.make_env(model.load(cfg.model), cfg, 2)
     r = rollouts(agent, env, cfg.td3, jax.random.split(jax.random.PRNGKey(5), a.starts))
     fields = [k for k in r if k != "ended"]
     rows = []

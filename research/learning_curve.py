@@ -16,6 +16,7 @@ import mjx_debris  # noqa: F401  (XLA CPU flag before JAX starts)
 import jax
 
 from benchmarks.common import device_name
+from mjx_debris import compose
 from mjx_debris import config, evaluate, model, training
 from mjx_debris.replay import ReplayConfig
 
@@ -37,7 +38,7 @@ def main():
         replay=ReplayConfig(capacity_per_env=1000, priority_capacity=4096, episodes_per_interval=4),
         train=dataclasses.replace(s.train, num_envs=a.num_envs, seeds=1, batch_size=256, updates_per_epoch=a.updates,
                                   warmup_epochs=4))
-    task = training.Task(cfg, model.load(cfg.model), 1)
+    task = compose.make_task(cfg, model.load(cfg.model), 1)
     carry = training.init_seeds(task, jax.random.PRNGKey(0))
     run = jax.jit(lambda agents: evaluate.rollout(agents, task.env, 32, jax.random.PRNGKey(1)[None],
                                                   cfg.env.episode_steps))

@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from research.probe_cli import linear_cosine as cosine, load_agent, min_q, probe_parser
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import model, planner, td3
 
@@ -59,7 +60,7 @@ def main():
                    help="m: the oracle decides only where the two distances differ by this much")
     a = p.parse_args()
     cfg, step, agent = load_agent(a, task=2)
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    env = compose.make_env(model.load(cfg.model), cfg, 2)
     r = probe(agent, env, cfg.td3, a.starts, a.min_gap)
     print(f"task 2 starts ({a.starts}; decided by >= {a.min_gap} m: {r['decided']:.2f}): the detour action leaves "
           f"the arm farther from the box after one step in {r['detour_safer_after_one_step']:.2f}; agreeing with "

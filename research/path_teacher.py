@@ -41,6 +41,7 @@ from benchmarks.common import device_name
 from research.scripted_baseline import episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import model
@@ -273,7 +274,7 @@ def main():
     if a.k_lambda is not None:
         cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, k_lambda=a.k_lambda))
     try:
-        env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+        env = compose.make_env(model.load(cfg.model), cfg, 2)
     except ValueError as e:
         p.error(str(e))
     steps = env.cfg.episode_steps

@@ -14,6 +14,7 @@ import numpy as np
 
 from benchmarks.common import device_name
 from mjx_debris import config as config_lib
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import model
@@ -53,7 +54,7 @@ def main():
     p.add_argument("--spin-weight", type=float, default=planner.DETOUR["spin_weight"])
     a = p.parse_args()
     cfg = config_lib.PRESETS["paper"]
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    env = compose.make_env(model.load(cfg.model), cfg, 2)
     r = traces(env, planner.detour(env, spin_weight=a.spin_weight), planner.detour(env, barrier=0.0),
                jax.random.split(jax.random.PRNGKey(a.seed), a.envs))
     envs = np.arange(a.envs)

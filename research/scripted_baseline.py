@@ -30,6 +30,7 @@ import numpy as np
 
 from benchmarks.common import device_name
 from mjx_debris import config as config_lib
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import model
 from mjx_debris import planner
@@ -149,7 +150,7 @@ def main():
     cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **controller))
     if problems := cfg.problems():
         p.error("; ".join(problems))
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, a.task)
+    env = compose.make_env(model.load(cfg.model), cfg, a.task)
     if a.policy == "detour" and a.task != 2:
         p.error("--policy detour needs --task 2 (task 1 has no box)")
     if a.policy == "detour" and a.reach_spin:

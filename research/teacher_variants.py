@@ -31,6 +31,7 @@ import numpy as np
 from benchmarks.common import device_name
 from research.scripted_baseline import DETOUR_FLAGS, episode_start, first_episode_steps, first_episodes
 from mjx_debris import config as config_lib
+from mjx_debris import compose
 from mjx_debris import env as E
 from mjx_debris import model
 from mjx_debris import planner
@@ -169,7 +170,7 @@ def main():
         cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, episode_steps=a.episode_steps))
     if problems := cfg.problems():
         p.error("; ".join(problems))
-    env = E.make_env(model.load(cfg.model), cfg.env, cfg.controller, 2)
+    env = compose.make_env(model.load(cfg.model), cfg, 2)
     keys = jax.random.split(jax.random.PRNGKey(a.seed), a.envs)
     settings = draw_settings(a.variants, a.variant_seed, ranges)
     union = greedy = seconds = None

@@ -1,6 +1,5 @@
 """Shared setup: fast XLA compiles and one compiled model per test session (compiles dominate on 2 cores)."""
 
-import importlib.util
 import os
 import pathlib
 
@@ -28,14 +27,6 @@ SLOWEST_FILES_FIRST = ("test_run.py", "test_controller.py", "test_learning.py", 
 def pytest_collection_modifyitems(items):
     rank = {name: i for i, name in enumerate(SLOWEST_FILES_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
-
-
-def script(name: str):
-    """A top-level script (train.py, eval.py) imported as a module, to call its functions in this process."""
-    spec = importlib.util.spec_from_file_location(name.removesuffix(".py") + "_script", ROOT / name)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="session")

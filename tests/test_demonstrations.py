@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import jaxlie
 import numpy as np
 
-from mjx_debris import config, env as E, kinematics as K, model, planner, td3, training
+from mjx_debris import compose, config, env as E, kinematics as K, model, planner, td3, training
 from mjx_debris import tasks as T
 
 S = config.SMOKE
@@ -22,7 +22,7 @@ CFG = dataclasses.replace(
 
 
 def test_demo_epochs_act_with_the_detour_planner_then_the_actor():
-    task = training.Task(CFG, model.load(CFG.model), 2)
+    task = compose.make_task(CFG, model.load(CFG.model), 2)
     task1_agent = training.task1_agent(CFG, jax.random.PRNGKey(1))
     carry = jax.jit(task.init)(jax.random.PRNGKey(2), task1_agent)
     step = jax.jit(task.collect_step)

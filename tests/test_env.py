@@ -510,8 +510,11 @@ def test_shield_keeps_the_links_off_a_box_the_ee_is_driven_into(robot, started, 
 
 
 def test_env_shield_is_wired_in_task_2_only(robot):
-    """EnvConfig.shield builds planner.shield into task 2's step; task 1 has no box to filter for."""
+    """EnvConfig.shield builds the action filter it is given (planner.shield) into task 2's step; task 1 has no box
+    to filter for; without a filter, env.shield is a clear error rather than a silent no-op."""
     cfg = E.EnvConfig(shield=True)
-    assert E.make_env(robot, cfg, C.ControllerConfig(), task=2).shield is not None
-    assert E.make_env(robot, cfg, C.ControllerConfig(), task=1).shield is None
-    assert E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2).shield is None
+    assert E.make_env(robot, cfg, C.ControllerConfig(), task=2, action_filter=planner.shield).shield is not None
+    assert E.make_env(robot, cfg, C.ControllerConfig(), task=1, action_filter=planner.shield).shield is None
+    assert E.make_env(robot, E.EnvConfig(), C.ControllerConfig(), task=2, action_filter=planner.shield).shield is None
+    with pytest.raises(ValueError, match="env.shield=True: the env needs the action filter"):
+        E.make_env(robot, cfg, C.ControllerConfig(), task=2)

@@ -17,9 +17,9 @@ import jaxlie
 import mujoco
 import numpy as np
 import pytest
-from conftest import ROOT, script
+from conftest import ROOT
 
-from mjx_debris import env as env_lib, evaluate, model, tasks, video
+from mjx_debris import env as env_lib, eval_cli, evaluate, model, tasks, video
 from mjx_debris.config import PRESETS, Config
 
 
@@ -177,7 +177,7 @@ def test_negative_noise_fails_before_loading(tmp_path):
 
 
 def test_shielded_and_noisy_reports_do_not_overwrite_the_plain_one(tmp_path):
-    names = {script("eval.py").default_report(tmp_path, {"scenario": "far_targets", "shield": shield,
+    names = {eval_cli.default_report(tmp_path, {"scenario": "far_targets", "shield": shield,
                                                          "noise": noise}).name
              for shield in (False, True) for noise in (0.0, 0.1)}
     assert names == {"eval_far_targets.json", "eval_far_targets_shield.json", "eval_far_targets_noise0.1.json",

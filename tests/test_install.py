@@ -1,5 +1,5 @@
 """`pip install .` (not editable): the wheel carries the model as package data, and the installed package loads it
-from any working directory, with no source tree on its path."""
+from any working directory, with no source tree on its path; its mjx-debris-train command runs."""
 
 import json
 import subprocess
@@ -29,3 +29,6 @@ def test_the_wheel_installs_and_loads_the_model(tmp_path):
     loaded = json.loads(r.stdout.strip().splitlines()[-1])
     assert loaded["package"].startswith(str(venv)) and loaded["mjcf"].startswith(str(venv)), loaded
     assert loaded["nv"] == 13  # the base's free joint and the seven arm joints
+    cli = subprocess.run([str(venv / "bin" / "mjx-debris-train"), "--preset", "nonsense"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=300, env={"PATH": "/usr/bin:/bin", "JAX_PLATFORMS": "cpu"})
+    assert cli.returncode == 2 and cli.stderr.startswith("error: --preset 'nonsense'"), cli.stderr[-2000:]

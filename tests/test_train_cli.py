@@ -9,11 +9,11 @@ import subprocess
 import sys
 
 import pytest
-from conftest import ROOT, script
+from conftest import ROOT
 
 from mjx_debris import config
 
-train_script = script("train.py")
+from mjx_debris import train_cli as train_script
 
 
 @pytest.fixture(autouse=True)
