@@ -31,7 +31,7 @@ from mjx_debris import compose
 from mjx_debris import config as config_lib
 from mjx_debris import controller as C
 from mjx_debris import env as E
-from mjx_debris import model, training
+from mjx_debris import model
 
 INSTRUCTION = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(.*)$")
 

@@ -5,7 +5,6 @@ Pieces, each jit(vmap(...)) over the batch (env.step_batch: jit), compiled toget
 then timed alone (best of 3 after a warm-up):
   raw physics      the ceiling: `substeps` raw mjx.step + ee Jacobian (benchmarks/mjx_ceiling.py)
   control period   controller.control_period: the manipulability gradient, then `substeps` controlled steps
-                   (the obstacle term is left out: controller.obstacle_gain is 0 by default)
   gradient         kinematics.manipulability_and_gradient alone (inside control period, once per agent step)
   reset branch     the fresh episode that `env.step` builds for every env and keeps only where one ended
   observation      env.observe

@@ -3,7 +3,7 @@
 import importlib.metadata
 import os
 
-# jax 0.10's XLA CPU fusion emitters make mjx.step of the 7-link model ~800x slower (GUIDE.md section 5).
+# jax 0.10's XLA CPU fusion emitters make mjx.step of the 7-link model ~800x slower (README, "Install").
 # XLA reads XLA_FLAGS once, when the first backend starts, so this must run before any jax computation.
 # Later XLA releases (jaxlib 0.11) no longer know the flag and abort on it, so it is set for jaxlib 0.10 only.
 CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"

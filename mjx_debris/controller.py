@@ -46,8 +46,6 @@ class ControllerConfig:
     lambda_lim: float = 0.02  # activation threshold of the singularity field, eq. (19)
     singularity_avoidance: bool = True
     pinv_damping: float = 0.05  # mu_0 of the damped pseudo-inverse, active only below lambda_lim
-    obstacle_gain: float = 0.0  # K_o of the nullspace obstacle term (not in the paper; see obstacle_potential)
-    obstacle_influence: float = 0.15  # rho_o (m): link points farther than this from the obstacle feel nothing
     gradient_every_substep: bool = False  # else once per control period (docs/controller.md, "Controller cost")
 
     def problems(self) -> list[str]:
@@ -64,9 +62,7 @@ class ControllerConfig:
                                "ki kp, the closed loop of eqs. 10-11)")
         if len(self.max_error) != 2 or not all(e > 0 for e in self.max_error):
             out.append(f"controller.max_error={self.max_error}: must be two positive limits (m, rad)")
-        if not self.obstacle_gain >= 0:
-            out.append(f"controller.obstacle_gain={self.obstacle_gain}: must be >= 0")
-        for name in ("k_lambda", "k_v", "lambda_lim", "pinv_damping", "obstacle_influence"):
+        for name in ("k_lambda", "k_v", "lambda_lim", "pinv_damping"):
             if not getattr(self, name) > 0:
                 out.append(f"controller.{name}={getattr(self, name)}: must be > 0")
         return out
@@ -137,14 +133,10 @@ def init_state(robot: Robot, d: mjx.Data) -> ControllerState:
 
 
 def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data, g_target: jaxlie.SE3,
-            target_twist: jnp.ndarray, grad_obstacle: jnp.ndarray | None = None,
-            internal_rate: jnp.ndarray | None = None) -> tuple[jnp.ndarray, ControllerState, dict]:
+            target_twist: jnp.ndarray) -> tuple[jnp.ndarray, ControllerState, dict]:
     """Joint torques from eqs. (8)-(22) and the feedback transformation (module docstring).
 
     `target_twist` is the target frame's body twist (the agent's action of eq. 29; zero for a fixed target).
-    `grad_obstacle` (obstacle_gradient), when given, adds -controller.obstacle_gain Z^T grad_obstacle to u_ns.
-    `internal_rate`, when given, is a commanded rate v_ref (rad/s) of the internal motion: the damping -K_v v of
-    eq. (17) becomes -K_v (v - v_ref) (not in the paper; the ee twist cannot command the one self-motion).
     Returns torques clipped to the motor limits, the new state and diagnostics.
     """
     dt = robot.mjx.opt.timestep
@@ -179,10 +171,7 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
 
     z = null_vector(j_ee)
     v_int = z @ phid  # internal motion v, N phid = Z v
-    v_ref = 0.0 if internal_rate is None else internal_rate
-    u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * (v_int - v_ref)  # eqs. (16)-(18)
-    if grad_obstacle is not None:
-        u_ns = u_ns - cfg.obstacle_gain * z @ grad_obstacle
+    u_ns = cfg.k_lambda * z @ state.grad_lambda - cfg.k_v * v_int  # eqs. (16)-(18)
     phidd = j_pinv @ (a_des - jdot_phid) + z * u_ns
 
     m_b, m_bm, m_m = K.mass_matrix_blocks(robot, d)
@@ -200,59 +189,32 @@ def control(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.
     return tau, new_state, info
 
 
-def obstacle_potential(clearance: jnp.ndarray, influence: float) -> jnp.ndarray:
-    """U_o = 1/2 sum_k max(rho_o - d_k, 0)^2 / rho_o^2 over point clearances d_k (not in the paper: an obstacle
-    term for the nullspace law beside eqs. (16)-(18), so that the one internal motion also moves the links off
-    the debris)."""
-    return 0.5 * jnp.sum(jnp.maximum(influence - clearance, 0.0) ** 2) / influence**2
-
-
-def obstacle_gradient(robot: Robot, cfg: ControllerConfig, d: mjx.Data, clearances) -> jnp.ndarray:
-    """dU_o/dphi (n,) at d, `clearances(frames)` giving the points' distances to the obstacle from the (8, 4, 4)
-    joint frames. The base moves with phi as the zero-momentum coupling of eqs. (4)-(5) moves it (first order)."""
-    j_bm = K.coupling_jacobian(robot, d)
-
-    def potential(phi):
-        frames = K.forward_kinematics(robot, K.coupled_qpos(robot, d.qpos, j_bm, phi))
-        return obstacle_potential(clearances(frames), cfg.obstacle_influence)
-
-    return jax.grad(potential)(d.qpos[robot.idx.arm_qpos])
-
-
 def refresh_gradient(robot: Robot, state: ControllerState, d: mjx.Data) -> ControllerState:
     """Recompute the manipulability gradient of eq. (14) at d.qpos."""
     return state.replace(grad_lambda=K.manipulability_and_gradient(robot, d.qpos)[1])
 
 
 def controlled_step(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data,
-                    g_target: jaxlie.SE3, target_twist: jnp.ndarray,
-                    grad_obstacle: jnp.ndarray | None = None,
-                    internal_rate: jnp.ndarray | None = None) -> tuple[mjx.Data, ControllerState, dict]:
+                    g_target: jaxlie.SE3, target_twist: jnp.ndarray) -> tuple[mjx.Data, ControllerState, dict]:
     """One physics step under the controller. `d` must hold the position stage of its qpos
     (`kinematics.position_stage` at reset; after an RK4 step, the last stage's kinematics, O(dt^2) from the new state)."""
     if cfg.gradient_every_substep:
         state = refresh_gradient(robot, state, d)
-    tau, state, info = control(robot, cfg, state, d, g_target, target_twist, grad_obstacle, internal_rate)
+    tau, state, info = control(robot, cfg, state, d, g_target, target_twist)
     return mjx.step(robot.mjx, d.replace(ctrl=tau)), state, info
 
 
 def control_period(robot: Robot, cfg: ControllerConfig, state: ControllerState, d: mjx.Data,
-                   g_target: jaxlie.SE3, target_twist: jnp.ndarray, substeps: int, clearances=None,
-                   internal_rate: jnp.ndarray | None = None):
-    """`substeps` physics steps toward one target (and `internal_rate`, see `control`); the gradients are refreshed
-    once at the start, the obstacle's (obstacle_gradient) only when `clearances` is given and
-    controller.obstacle_gain > 0.
+                   g_target: jaxlie.SE3, target_twist: jnp.ndarray, substeps: int):
+    """`substeps` physics steps toward one target; the manipulability gradient is refreshed once at the start.
 
     Returns the final data and state and the per-substep diagnostics stacked along axis 0.
     """
     state = refresh_gradient(robot, state, d)
-    grad_obstacle = None
-    if clearances is not None and cfg.obstacle_gain > 0:
-        grad_obstacle = obstacle_gradient(robot, cfg, d, clearances)
 
     def body(carry, _):
         d, state = carry
-        d, state, info = controlled_step(robot, cfg, state, d, g_target, target_twist, grad_obstacle, internal_rate)
+        d, state, info = controlled_step(robot, cfg, state, d, g_target, target_twist)
         return (d, state), info
 
     (d, state), info = jax.lax.scan(body, (d, state), None, length=substeps)

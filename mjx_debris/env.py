@@ -5,10 +5,9 @@ V^B (scaled by max_linear_twist, max_angular_twist) -> target pose by eq. (29) f
 `substeps` controller/physics steps (controller.control_period) -> capture point moves (tasks) -> observations
 s_c (30), s_o (31)-(33) -> reward terms (34)-(38) -> terminated / truncated -> auto-reset of finished instances
 inside `step` (`step_batch`: of a batch, building fresh episodes only for the instances that finished; the
-same states). A 7th action entry, when given, is a commanded internal motion rate (rad/s; `controller.control`'s
-internal_rate, not in the paper): the agents of this package act with 6, `research/path_teacher.py` with 7.
+same states).
 
-Choices the paper leaves open (GUIDE.md section 4):
+Choices the paper leaves open (docs/environment.md):
 - theta_ee, theta_tar in s_c are jaxlie roll-pitch-yaw angles (R = Rz(yaw) Ry(pitch) Rx(roll)) of the
   orientation relative to the ee orientation at HOME (`Env.reference`), in the paper's layout. Relative to
   the world the HOME ee has roll = yaw = pi, right on the +-pi wrap, so world angles would flip sign across
@@ -139,13 +138,6 @@ def link_points(joint_pos: jnp.ndarray, n_l: int) -> jnp.ndarray:
     frac = jnp.arange(n_l) / n_l
     pts = joint_pos[:-1, None, :] + frac[None, :, None] * (joint_pos[1:] - joint_pos[:-1])[:, None, :]
     return pts.reshape(-1, 3)
-
-
-def box_clearances(cfg: EnvConfig, debris_pos: jnp.ndarray, debris_quat: jnp.ndarray):
-    """clearances(frames): the box clearances (7 n_L,) of the eq. (33) link points of the (8, 4, 4) joint frames, the
-    input of the controller's obstacle term (`controller.obstacle_gradient`) in task 2."""
-    return lambda frames: tasks.box_distance(link_points(frames[:, :3, 3], cfg.n_l), debris_pos, debris_quat,
-                                             cfg.task.box_half_size)
 
 
 def self_collision_mask(n_l: int) -> np.ndarray:
@@ -352,20 +344,15 @@ class Env:
         """`step` up to the auto-reset: the state after the step, and the key of the episode that would follow."""
         cfg, robot = self.cfg, self.robot
         key, k_walk, k_reset = jax.random.split(state.key, 3)
-        if action.shape not in ((6,), (7,)):
-            raise ValueError(f"an env action has 6 entries (the ee twist) or 7 (and the internal motion rate), "
-                             f"not shape {action.shape}")
-        internal_rate = action[6] if action.shape == (7,) else None
-        action = action[:6]
+        if action.shape != (6,):
+            raise ValueError(f"an env action has 6 entries (the ee twist), not shape {action.shape}")
         if self.shield is not None:
             action = self.shield(state, action)
         twist = jnp.clip(action, -1.0, 1.0) * self.twist_scale
         g_ee = jaxlie.SE3.from_matrix(K.forward_kinematics(robot, state.data.qpos)[-1])
         g_target = C.target_pose(g_ee, twist, cfg.control_period)
         t = state.task
-        clearances = box_clearances(cfg, t.debris_pos, t.debris_quat) if self.task == 2 else None
-        d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist,
-                                         self.substeps, clearances, internal_rate)
+        d, ctrl, info = C.control_period(robot, self.ctrl_cfg, state.ctrl, state.data, g_target, twist, self.substeps)
         if self.task == 1:
             t = tasks.advance_task1(k_walk, cfg.task, t, self.center, self.shoulder, cfg.control_period)
         d = self._write_mocap(d, t)

@@ -34,7 +34,7 @@ class ModelError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """Physical parameters of the space manipulator that the paper leaves open (GUIDE.md section 3)."""
+    """Physical parameters of the space manipulator that the paper leaves open (docs/model.md)."""
 
     base_size: float = 1.0  # edge of the cubic spacecraft base (m)
     base_mass: float = 100.0  # kg

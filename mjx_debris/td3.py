@@ -4,7 +4,7 @@ Section IV.C, eqs. (39)-(41)).
 Everything is a pure function over pytrees: `init`, `new_task2_state`, `update` and `act` can be jit-compiled
 (pass `config` and the bool flags as static arguments) and vmapped over seeds.
 
-Curriculum (GUIDE.md section 4):
+Curriculum (docs/training.md):
   task 1: `init(..., use_obstacle=False)`, `update(..., train_capture=True, use_obstacle=False)`;
           the actor is mu(s_c) and maximizes mean(min_k Q_ck), eqs. (25)-(26).
   task 2: `new_task2_state(...)`, `update(..., train_capture=False, use_obstacle=True)`;

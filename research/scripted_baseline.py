@@ -128,8 +128,6 @@ def main():
                    help="task 2: turns on env.task.box_beyond_ee (the box centre farther from the shoulder than the ee)")
     p.add_argument("--workspace-radius", type=float, help="task 1: replaces env.task.workspace_radius (m)")
     p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
-    p.add_argument("--obstacle-gain", type=float, help="task 2: replaces controller.obstacle_gain")
-    p.add_argument("--obstacle-influence", type=float, help="task 2: replaces controller.obstacle_influence (m)")
     p.add_argument("--lambda-lim", type=float, help="replaces controller.lambda_lim (the singularity field's onset)")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--by-reach", action="store_true",
@@ -145,8 +143,7 @@ def main():
         if (value := getattr(a, name)) is not None:
             geometry[name] = tuple(value) if isinstance(value, list) else value
     cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, task=dataclasses.replace(cfg.env.task, **geometry)))
-    controller = {name: value for name in ("obstacle_gain", "obstacle_influence", "lambda_lim")
-                  if (value := getattr(a, name)) is not None}
+    controller = {"lambda_lim": a.lambda_lim} if a.lambda_lim is not None else {}
     cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, **controller))
     if problems := cfg.problems():
         p.error("; ".join(problems))
@@ -177,7 +174,6 @@ def main():
               **{name: getattr(a, name) if a.policy == "detour" else None for name in DETOUR_FLAGS},
               "momentum": a.momentum,  # None: the barriers' defaults (0 for the detour, planner.MOMENTUM shielded)
               "shield": a.shield, "reach_spin": a.reach_spin if a.policy == "straight" else None,
-              "obstacle_gain": cfg.controller.obstacle_gain, "obstacle_influence": cfg.controller.obstacle_influence,
               "lambda_lim": cfg.controller.lambda_lim,
               "success_rate": float(success.mean()), "collision_rate": float(collided.mean()),
               "median_length": float(np.median(length)), "median_closest_m": float(np.median(closest)),

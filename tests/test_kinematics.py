@@ -6,11 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjx_debris import controller as C
-from mjx_debris import env as E
 from mjx_debris import kinematics as K
 from mjx_debris import model
-from mjx_debris import tasks
 
 
 def random_qpos(rng, m, idx, n):
@@ -187,48 +184,3 @@ def test_manipulability_gradient_matches_finite_differences(robot):
                        / (2 * eps) for e in np.eye(7)])
         assert lam_i == pytest.approx(c_api_manipulability(m, d, idx, phi), rel=1e-4)
         assert np.linalg.norm(g_i - fd) / np.linalg.norm(fd) < 1e-3, (g_i, fd)
-
-
-def test_obstacle_gradient_predicts_the_potential_along_a_free_floating_rollout(robot):
-    """controller.obstacle_gradient . phidot against central differences of U_o along a zero-momentum MuJoCo
-    rollout (no torques), U_o taken from mj_kinematics' joint positions: the base's reaction is part of the
-    prediction. A fixed-base gradient misses it, which shows the oracle can tell."""
-    m, idx = robot.mj, robot.idx
-    cfg = C.ControllerConfig(obstacle_influence=0.5)
-    d = mujoco.MjData(m)
-    zero_momentum_state(m, d, idx, np.random.default_rng(4), speed=1.0)
-    elbow = d.xpos[idx.link_bodies[3]]
-    quat = np.array([0.9, 0.1, 0.3, 0.2])
-    box = (jnp.asarray(elbow + np.array([0.25, 0.1, 0.0]), jnp.float32), jnp.asarray(quat / np.linalg.norm(quat)),
-           (0.15, 0.25, 0.1))
-    of_joints = lambda joints: tasks.box_distance(E.link_points(joints, 3), *box)  # noqa: E731
-    clearances = lambda frames: of_joints(frames[:, :3, 3])  # noqa: E731
-
-    @jax.jit
-    def gradients(qpos):
-        dj = K.position_stage(robot, model.make_data(robot).replace(qpos=qpos))
-        fixed_base = jax.grad(lambda phi: C.obstacle_potential(clearances(K.forward_kinematics(
-            robot, qpos.at[idx.arm_qpos].set(phi))), cfg.obstacle_influence))(qpos[idx.arm_qpos])
-        return C.obstacle_gradient(robot, cfg, dj, clearances), fixed_base
-
-    def potential_mj():
-        joints = np.vstack([d.xpos[list(idx.link_bodies)], d.site_xpos[idx.ee_site]])
-        return float(C.obstacle_potential(of_joints(joints), cfg.obstacle_influence))
-
-    h = m.opt.timestep
-    traj = []
-    for _ in range(201):
-        traj.append((d.qpos.copy(), d.qvel[idx.arm_qvel].copy(), potential_mj()))
-        mujoco.mj_step(m, d)
-        mujoco.mj_kinematics(m, d)
-    err, err_fixed, rate = [], [], []
-    for k in range(1, len(traj) - 1, 20):
-        q, phid, _ = traj[k]
-        coupled, fixed_base = (np.asarray(g) for g in gradients(jnp.asarray(q, jnp.float32)))
-        fd = (traj[k + 1][2] - traj[k - 1][2]) / (2 * h)
-        rate.append(abs(fd))
-        err.append(abs(coupled @ phid - fd))
-        err_fixed.append(abs(fixed_base @ phid - fd))
-    assert min(rate) > 0.05, rate  # the links stay inside the influence distance and move
-    assert max(err) < 1e-2 * max(rate), (err, rate)
-    assert max(err_fixed) > 10 * max(err), (err_fixed, err)

@@ -1,4 +1,4 @@
-"""The MJCF and its loader: structure, physical data from GUIDE.md section 3, overrides, bad files."""
+"""The MJCF and its loader: structure, physical data of docs/model.md, overrides, bad files."""
 
 import copy
 import pathlib
