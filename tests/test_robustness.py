@@ -20,7 +20,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 import pytest
 
-from mjx_debris import checkpoint, config, model, run, sharding, training
+from mjx_debris import checkpoint, compose, config, model, run, sharding, training
 
 S = config.SMOKE
 TINY = dataclasses.replace(  # the same run as TINY in tests/test_run.py: 4 + 2 epochs
@@ -57,17 +57,20 @@ def tiny():
 @pytest.fixture
 def shared_task(tiny, monkeypatch):
     """run.train gets the module's compiled task-1 Task, epoch and init instead of building and compiling its own."""
-    def task(cfg, robot, task_id):
+    def task(cfg, robot, task_id, mesh=None):
         assert cfg == TINY
         return tiny.task if task_id == 1 else None  # task 2 is never reached
 
     class Precompiled:
         """run.CompileAhead without compiling: the module's compiled task-1 epoch and init."""
 
-        def __init__(self, task, after=None):
+        def __init__(self, task, with_init, after=None):
             self.task = task
 
         def ready(self):
+            return True
+
+        def wait(self, interrupt, started):
             return True
 
         def get(self):
@@ -77,7 +80,7 @@ def shared_task(tiny, monkeypatch):
         def init_seeds(self, key, agents):
             return training.init_seeds(self.task, key, agents)  # the module's compiled init (patched below)
 
-    monkeypatch.setattr(training, "Task", task)
+    monkeypatch.setattr(compose, "make_task", task)
     monkeypatch.setattr(run, "CompileAhead", Precompiled)
     monkeypatch.setattr(training, "init_seeds", tiny.init_seeds)
 
