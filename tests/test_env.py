@@ -57,8 +57,9 @@ def test_config_problems(robot):
 
 def test_action_of_another_size_is_one_clear_error(env1, started):
     env, _, _ = env1
-    with pytest.raises(ValueError, match=r"6 entries \(the ee twist\) or 7 .* not shape \(5,\)"):
-        jax.eval_shape(jax.vmap(env.step), started, jnp.zeros((BATCH, 5)))
+    for size in (5, 7):  # (a 7th entry, a commanded self-motion rate, was removed as a dead end)
+        with pytest.raises(ValueError, match=rf"6 entries \(the ee twist\), not shape \({size},\)"):
+            jax.eval_shape(jax.vmap(env.step), started, jnp.zeros((BATCH, size)))
 
 
 def test_observation_sizes_and_layout(env1, started):
