@@ -33,9 +33,11 @@ def validate(cfg: Config) -> None:
 
 
 MARKER = ".mjx-debris-run"  # train.py's mark on every folder it writes: only such a folder is ever emptied
+FIGURES = {"task1_reward": "task1_capture_reward.png", "task2_reward": "task2_capture_reward.png",
+           "task2_success": "task2_success.png", "time_to_solve": "time_to_solve.png"}
 # What train.py (and eval.py's default reports) write into a run folder: all that replacing a run removes
 RUN_OUTPUTS = (MARKER, "config.json", "metrics.jsonl", "metrics.csv", "summary.json", "checkpoints", "tensorboard",
-               "*.png", "eval_*.json")
+               *FIGURES.values(), "eval_*.json")
 
 
 def has_checkpoint(out: pathlib.Path) -> bool:
@@ -163,9 +165,9 @@ SOLVED_SUCCESS, SOLVED_COLLISIONS = 0.9, 0.01
 
 def figures(out: pathlib.Path, cfg: Config, history: list[dict], solved: dict[int, dict]) -> list[pathlib.Path]:
     """The PNGs of a run; solved: `time_to_solve` of each task, as summary.json holds it."""
-    made = [plots.reward_figure(history, 1, out / "task1_capture_reward.png"),
-            plots.reward_figure(history, 2, out / "task2_capture_reward.png"),
-            plots.success_figure(history, cfg.replay.episodes_per_interval, out / "task2_success.png")]
+    made = [plots.reward_figure(history, 1, out / FIGURES["task1_reward"]),
+            plots.reward_figure(history, 2, out / FIGURES["task2_reward"]),
+            plots.success_figure(history, cfg.replay.episodes_per_interval, out / FIGURES["task2_success"])]
     panels = []
     for task in (1, 2):
         rows, success = window_rates(history, task, "success_rate")
@@ -174,7 +176,7 @@ def figures(out: pathlib.Path, cfg: Config, history: list[dict], solved: dict[in
             panels.append({"task": task, "wall_seconds": [h["wall_seconds"] for h in rows], "success": success,
                            "collisions": collisions, "solved": solved[task], "window": RATE_WINDOW})
     if panels:
-        made.append(plots.solved_figure(panels, SOLVED_SUCCESS, SOLVED_COLLISIONS, out / "time_to_solve.png"))
+        made.append(plots.solved_figure(panels, SOLVED_SUCCESS, SOLVED_COLLISIONS, out / FIGURES["time_to_solve"]))
     return [p for p in made if p is not None]
 
 

@@ -87,6 +87,7 @@ def run_folder(path, checkpoint: bool):
     for name in (MARKER, "config.json", "metrics.jsonl", "metrics.csv", "task2_success.png", "eval_train.json"):
         (path / name).write_text("run output\n")
     (path / "notes.txt").write_text("mine\n")
+    (path / "sketch.png").write_text("mine\n")  # a user's picture beside the run's figures
     return path
 
 
@@ -126,7 +127,7 @@ def test_force_replaces_only_what_train_py_wrote(tmp_path):
     from mjx_debris.run import MARKER, prepare_output
     out = run_folder(tmp_path / "run", checkpoint=True)
     prepare_output(out, resume=False, force=True)
-    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt"])
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt", "sketch.png"])
     assert (out / "notes.txt").read_text() == "mine\n"
 
 
@@ -136,7 +137,7 @@ def test_a_run_stopped_before_its_first_checkpoint_is_reused_without_force(tmp_p
     with pytest.raises(RunError, match="stopped before its first checkpoint"):
         prepare_output(out, resume=True, force=False)
     prepare_output(out, resume=False, force=False)
-    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt"])
+    assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt", "sketch.png"])
 
 
 def test_resume_needs_checkpoints(tmp_path, capsys):
