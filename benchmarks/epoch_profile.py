@@ -28,7 +28,8 @@ from mjx_debris import model, training
 
 
 def fresh_carry(task: training.Task) -> training.Carry:
-    """The seeds' carry at the start of `task` (task 2's agents from a fresh task-1 carry): what a profile starts from."""
+    """The seeds' carry at the start of `task` (task 2's agents from a fresh task-1 carry): what a profile starts
+    from."""
     agents = None
     if task.task == 2:
         agents = training.init_seeds(compose.make_task(task.cfg, task.robot, 1), jax.random.PRNGKey(1)).agent
