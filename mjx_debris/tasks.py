@@ -27,8 +27,8 @@ families (`family`) differ in how the box obscures the path:
   always passes through the box (unless `line_blocked` is off); with `box_beyond_ee` the box centre is farther
   from the shoulder than the start ee. `BEHIND` holds its geometry.
 `TaskState.blocked` says whether a valid placement was found. With `scene_seed` >= 0 every episode draws its
-candidates from that one seed, so the
-scene stays the same relative to the start ee (one reading of the paper's single task-2 environment, Fig. 3).
+candidates from that one seed, so the scene stays the same relative to the start ee (one reading of the paper's
+single task-2 environment, Fig. 3).
 Poses are [wxyz] quaternions and world-frame positions throughout.
 """
 
