@@ -113,16 +113,24 @@ GUIDED = Config(  # task 2 taught by the detour planner (mjx_debris/planner.py),
     # 40 epochs of its demonstrations, then the actor; task 1 in the behind family's 0.2 m ball
     train=LoopConfig(task1_episodes=1500, task2_demo_epochs=40, task2_episodes=4000),
 )
-SHIELDED = dataclasses.replace(  # the guided recipe on the scenes with the debris in front of the arm, taught by the
-    # straight line with the manipulability spin through the safety filter, every task-2 action through that filter;
-    # RESULTS.md, "The spin's teacher at scale" and "A second set of seeds": every seed of both runs solved both
-    # tasks (by 345 s on an H100, by 404 s on an H200)
+SHIELDED_BEHIND = dataclasses.replace(  # the guided recipe on the behind scenes with the debris in front of the arm,
+    # taught by the straight line with the manipulability spin through the safety filter, every task-2 action through
+    # that filter; research/NOTEBOOK.md, "The spin's teacher at scale" and "A second set of seeds": every seed of both
+    # runs solved both tasks (by 345 s on an H100, by 404 s on an H200)
     GUIDED,
     env=dataclasses.replace(GUIDED.env, shield=True,
                             task=dataclasses.replace(GUIDED.env.task, box_beyond_ee=True, candidates=512)),
     train=dataclasses.replace(GUIDED.train, task2_teacher="shielded_reach"),
 )
-PRESETS = {"paper": Config(), "behind": BEHIND, "smoke": SMOKE, "guided": GUIDED, "shielded": SHIELDED}
+SHIELDED = Config(  # train.py's default: the paper's scenes and task 1, and four departures from the paper in task 2
+    env=EnvConfig(k_o4=100.0, shield=True),  # every task-2 action through the safety filter; a crash costs 10x k_o4
+    td3=TD3Config(imitation_weight=2.0, imitate_planner=True),  # an imitation term on the teacher's labels
+    # 40 epochs of the teacher's demonstrations (the straight line with the manipulability spin through the filter)
+    train=LoopConfig(task2_demo_epochs=40, task2_episodes=4000, task2_teacher="shielded_reach"),
+)
+PRESETS = {"shielded": SHIELDED, "paper": Config(), "behind": BEHIND, "smoke": SMOKE, "guided": GUIDED,
+           "shielded-behind": SHIELDED_BEHIND}
+DEFAULT_PRESET = "shielded"
 
 
 def from_dict(cls, values: dict):
