@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Annotated, Literal, get_args
+
+import tyro
 
 from mjx_debris.controller import ControllerConfig
 from mjx_debris.env import EnvConfig
@@ -13,7 +16,8 @@ from mjx_debris.tasks import TaskConfig
 from mjx_debris.td3 import TD3Config
 
 
-TEACHERS = ("detour", "shielded_line", "shielded_reach")  # the names of planner.TEACHERS (guidance, not imported here)
+Teacher = Literal["detour", "shielded_line", "shielded_reach"]  # the names of planner.TEACHERS (guidance, not imported)
+TEACHERS = get_args(Teacher)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,9 +29,9 @@ class LoopConfig:
     transitions (G = num_envs * K / 4), as `tests/test_learning.py` does on the CPU.
     """
 
-    num_envs: int = 256  # parallel manipulators per seed
-    seeds: int = 4  # independent runs, vmapped in one process (the paper ran 4)
-    batch_size: int = 256  # minibatch N
+    num_envs: Annotated[int, tyro.conf.arg(aliases=("--num-envs",))] = 256  # parallel manipulators per seed
+    seeds: Annotated[int, tyro.conf.arg(aliases=("--seeds",))] = 4  # independent runs, vmapped (the paper ran 4)
+    batch_size: Annotated[int, tyro.conf.arg(aliases=("--batch-size",))] = 256  # minibatch N
     steps_per_epoch: int = 10  # K agent steps from every env per epoch
     updates_per_epoch: int = 640  # G gradient updates per epoch (a multiple of td3.policy_delay)
     # per seed, all envs together; the paper converged after ~1200 in its 0.2 m-like region; the 0.35 m ball that covers
@@ -40,10 +44,10 @@ class LoopConfig:
     task2_demo_epochs: int = 0
     # the planner of those epochs and of td3.imitate_planner's labels (mjx_debris/planner.py, TEACHERS): "detour",
     # "shielded_line", the straight line through planner.shield, or "shielded_reach", that with the manipulability spin
-    task2_teacher: str = "detour"
+    task2_teacher: Teacher = "detour"
     checkpoint_every: int = 25  # epochs (also at the end of each task)
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
-    seed: int = 0
+    seed: int = 0  # PRNG seed of the run: its seeds are jax.random.split(PRNGKey(seed), seeds)
 
     def problems(self) -> list[str]:
         out = []

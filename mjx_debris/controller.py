@@ -37,14 +37,14 @@ from mujoco import mjx  # after model, which imports it without Warp's messages
 class ControllerConfig:
     """Gains are diagonal: three translational then three rotational entries."""
 
-    kp: tuple[float, ...] = (100.0, 100.0, 100.0, 100.0, 100.0, 100.0)
-    kd: tuple[float, ...] = (20.0, 20.0, 20.0, 20.0, 20.0, 20.0)
-    ki: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    kp: tuple[float, ...] = (100.0, 100.0, 100.0, 100.0, 100.0, 100.0)  # K_P of the PID law, eqs. (10)-(11)
+    kd: tuple[float, ...] = (20.0, 20.0, 20.0, 20.0, 20.0, 20.0)  # K_D of eqs. (10)-(11)
+    ki: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # K_I of eqs. (10)-(11)
     k_lambda: float = 50.0  # K_lambda of eq. (16)
     k_v: float = 5.0  # K_v of eq. (17)
     max_error: tuple[float, float] = (0.05, 0.25)  # saturation of the gradient's (m, rad) parts, see pose_error
     lambda_lim: float = 0.02  # activation threshold of the singularity field, eq. (19)
-    singularity_avoidance: bool = True
+    singularity_avoidance: bool = True  # the potential field of eqs. (19)-(20) in the nullspace torque
     pinv_damping: float = 0.05  # mu_0 of the damped pseudo-inverse, active only below lambda_lim
     gradient_every_substep: bool = False  # else once per control period (docs/controller.md, "Controller cost")
 

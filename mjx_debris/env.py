@@ -70,7 +70,7 @@ class EnvConfig:
     n_l: int = 3  # n_L points per link, eq. (33)
     start_perturbation: float = 0.2  # start angles uniform in HOME +- this (rad)
     self_collision_distance: float = 0.05  # m, between points of non-adjacent links
-    terminate_on_self_collision: bool = False
+    terminate_on_self_collision: bool = False  # a self-collision also ends the episode (else it is only counted)
     # False: theta_tar in s_c is always the identity frame's value (task 1's constant), so the capture critic frozen
     # after task 1 reads task-2 states in distribution (docs/environment.md); no reward or success uses theta_tar
     observe_capture_orientation: bool = False
@@ -80,7 +80,7 @@ class EnvConfig:
     # task 2: every action first passes planner.shield, the detour planner's barrier on the link points' box
     # clearance, a safety filter under any policy (not in the paper; docs/environment.md)
     shield: bool = False
-    task: tasks.TaskConfig = tasks.TaskConfig()
+    task: tasks.TaskConfig = tasks.TaskConfig()  # where the capture point and the debris box are (tasks.py)
 
     def problems(self) -> list[str]:
         out = []

@@ -10,6 +10,7 @@ import dataclasses
 import io
 import pathlib
 import xml.etree.ElementTree as ET
+from typing import Literal
 
 import jax.numpy as jnp
 import mujoco
@@ -25,7 +26,8 @@ DEFAULT_MJCF = next((p for p in (_HERE / "models", _HERE.parent / "models") if (
                     _HERE / "models") / "space_iiwa14.xml"
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 LINK_BODIES = tuple(f"link{i}" for i in range(1, 8))
-INTEGRATORS = {"euler": "Euler", "rk4": "RK4", "implicitfast": "implicitfast"}
+Integrator = Literal["rk4", "euler", "implicitfast"]
+INTEGRATORS = {"euler": "Euler", "rk4": "RK4", "implicitfast": "implicitfast"}  # our names -> MJCF's
 
 
 class ModelError(ValueError):
@@ -39,7 +41,7 @@ class ModelConfig:
     base_size: float = 1.0  # edge of the cubic spacecraft base (m)
     base_mass: float = 100.0  # kg
     timestep: float = 0.005  # physics step (s)
-    integrator: str = "rk4"  # one of INTEGRATORS; Euler drifts momentum ~50x more (docs/model.md)
+    integrator: Integrator = "rk4"  # Euler drifts momentum ~50x more (docs/model.md)
     contacts: bool = False  # physics contacts between link capsules (the paper uses point distances)
     joint_limits: bool = True  # iiwa14 position limits as MuJoCo limit constraints
     # Newton solver caps (MuJoCo's defaults are 100 and 50). Under vmap the solver's while_loop runs until the

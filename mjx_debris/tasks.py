@@ -35,6 +35,7 @@ Poses are [wxyz] quaternions and world-frame positions throughout.
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -54,6 +55,10 @@ def grid_size(n_o: int) -> int | None:
     return None
 
 
+Family = Literal["partial", "behind"]
+FAMILIES = get_args(Family)
+
+
 @dataclasses.dataclass(frozen=True)
 class TaskConfig:
     """Task geometry. The paper gives only the 0.02 m/s speed; the rest are choices documented here."""
@@ -70,7 +75,7 @@ class TaskConfig:
     reach_radius: float = 0.85  # both tasks: capture point within this of the shoulder (joint 2; full stretch 0.946 m)
     clearance: float = 0.08  # task 2: start arm points and ee at least this far from the box (m)
     candidates: int = 512  # task-2 placements (task 1: start points) drawn per reset, the first valid is used
-    family: str = "partial"  # task-2 scenes: "partial" or "behind" (module docstring)
+    family: Family = "partial"  # task-2 scenes (module docstring)
     through_share: float = 0.25  # partial: the share of scenes whose straight segment passes through the box
     near_distance: float = 0.05  # partial: how close the others' segment comes to the box (m)
     lateral_offset: float = 0.9  # partial: the point's offset from the face centre, as a fraction of its half extents
@@ -118,7 +123,6 @@ class TaskConfig:
         return out
 
 
-FAMILIES = ("partial", "behind")
 # The behind family as the first experiments drew it (and --preset shielded trains on): points 0.40-0.55 m out,
 # the capture face turned 115-160 deg away, task 1 in a 0.2 m ball
 BEHIND = {"family": "behind", "workspace_radius": 0.2, "capture_distance": (0.4, 0.55), "face_angle": (2.0, 2.8),

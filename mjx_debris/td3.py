@@ -50,9 +50,9 @@ class TD3Config:
     exploration_noise: float = 0.1  # std of eps_1, the noise_scale the training loop passes to `act`
     alpha_c: float = 0.5  # weight of the capture critics in eq. (41); alpha_c + alpha_o = 1
     alpha_o: float = 0.5  # weight of the obstacle critics in eq. (41)
-    actor_hidden: tuple[int, ...] = (800, 800)
-    capture_hidden: tuple[int, ...] = (400, 400)
-    obstacle_hidden: tuple[int, ...] = (600, 600)
+    actor_hidden: tuple[int, ...] = (800, 800)  # the actor's hidden layers (Section V)
+    capture_hidden: tuple[int, ...] = (400, 400)  # each capture critic's hidden layers (Section V)
+    obstacle_hidden: tuple[int, ...] = (600, 600)  # each obstacle critic's hidden layers (Section V)
     max_grad_norm: float | None = None  # per-network global-norm gradient clipping; None: no clipping
     # not in the paper: weight lambda of a saturation penalty, lambda * mean(max(|z| - SATURATION_EDGE, 0)^2) over the
     # actor's pre-tanh outputs z, subtracted from the actor objective: zero on unsaturated actions, it restores the

@@ -1,68 +1,104 @@
-"""Train the safe debris-capture policy: the full two-task curriculum on the embedded default config.
+"""Train the safe debris-capture policy: the full two-task curriculum.
 
-    python train.py                      # the paper's curriculum (4 seeds), outputs in runs/default
+    python train.py                      # 4 seeds: task 1 as in the paper, task 2 taught and shielded (~90% / 1%)
+    python train.py --preset paper       # the paper's method alone (TD3, two critic pairs, PER): task 2 ~30%
     python train.py --preset smoke       # a few minutes on a 2-core CPU
-    python train.py --preset guided      # task 2 taught by the detour planner: ~76% captured, not the paper's
-    python train.py --preset shielded    # the debris in front of the arm, a safety filter in the loop: ~90% / 1%
-    python train.py --num-envs 1024 --train.task1-episodes 6000 --train.task2-episodes 1600 \\
+    python train.py --num-envs 1024 --train.task1-episodes 10000 --train.task2-episodes 16000 \\
         --train.updates-per-epoch 2560 --out runs/big   # 4x the envs, episodes and updates: the same epochs
     python train.py --out runs/big --resume
-    python train.py --help               # every config field, e.g. --td3.gamma 0.98 --env.k-o5 0.04
+
+Every config field is a flag, e.g. --td3.gamma 0.98 --env.k-o5 0.04; the preset gives their defaults.
 """
 
-import argparse
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import pathlib
 import sys
+from typing import Annotated, Literal, get_args
 
 import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 import tyro
 
-from mjx_debris import config
+from mjx_debris import config as config_lib
 from mjx_debris.checkpoint import CheckpointError
 from mjx_debris.model import ModelError
 from mjx_debris.run import RunError, compiling, train, validate
 
+Preset = Literal["shielded", "paper", "behind", "smoke", "guided", "shielded-behind"]  # config_lib.PRESETS' names
 
-def parse(argv):
-    p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-                                add_help=False)
-    p.add_argument("--preset", default="paper")
-    p.add_argument("--out", default="runs/default")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
-    p.add_argument("--force", action="store_true",
-                   help="replace the run in --out (only what train.py wrote there; other files stay)")
-    p.add_argument("--num-envs", type=int)
-    p.add_argument("--seeds", type=int)
-    p.add_argument("--batch-size", type=int)
-    p.add_argument("--alpha-c", type=float)
-    p.add_argument("--alpha-o", type=float)
-    flat, rest = p.parse_known_args(argv)
-    if flat.preset not in config.PRESETS:
-        raise RunError(f"--preset {flat.preset!r}: unknown preset; choose one of {sorted(config.PRESETS)}")
-    if "-h" in rest or "--help" in rest:
-        print(__doc__)
-        p.print_help()
-        print("\nEvery config field (nested, from tyro):")
-    cfg = tyro.cli(config.Config, default=config.PRESETS[flat.preset], args=rest, prog="train.py")
-    train_over = {k: v for k, v in (("num_envs", flat.num_envs), ("seeds", flat.seeds),
-                                    ("batch_size", flat.batch_size)) if v is not None}
-    td3_over = {k: v for k, v in (("alpha_c", flat.alpha_c), ("alpha_o", flat.alpha_o)) if v is not None}
-    model_over = {"mjcf": str(pathlib.Path(cfg.model.mjcf).resolve())} if cfg.model.mjcf else {}  # any cwd later
-    cfg = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, **train_over),
-                              td3=dataclasses.replace(cfg.td3, **td3_over),
-                              model=dataclasses.replace(cfg.model, **model_over))
-    return cfg, flat
+
+@dataclasses.dataclass(frozen=True)
+class TrainArgs:
+    """What train.py does: the run folder, and the config (a preset, and any of its fields replaced)."""
+
+    # shielded: the default, the paper's task 1 and a taught, shielded task 2; paper: the paper's method alone;
+    # behind: that on the first, harder task-2 scenes; smoke: minutes on a CPU; guided and shielded-behind: the
+    # guided recipes on the behind scenes (README, "Presets")
+    preset: Preset = config_lib.DEFAULT_PRESET
+    out: pathlib.Path = pathlib.Path("runs/default")  # the run folder: checkpoints, metrics, figures
+    resume: bool = False  # continue the run in --out from its latest checkpoint
+    force: bool = False  # replace the run in --out (only what train.py wrote there; other files stay)
+    config: Annotated[config_lib.Config, tyro.conf.arg(name="")] = config_lib.PRESETS[config_lib.DEFAULT_PRESET]
+
+
+def preset_named(argv: list[str]) -> str:
+    """The --preset of argv (its value picks the defaults that the other flags replace)."""
+    name = config_lib.DEFAULT_PRESET
+    for i, arg in enumerate(argv):
+        if arg == "--preset" and i + 1 < len(argv):
+            name = argv[i + 1]
+        elif arg.startswith("--preset="):
+            name = arg.split("=", 1)[1]
+    if name not in config_lib.PRESETS:
+        raise RunError(f"--preset {name!r}: unknown preset; choose one of {', '.join(config_lib.PRESETS)}")
+    return name
+
+
+def one_line(boxed: str) -> str:
+    """tyro's parse error (in a box, or plain where stderr is no terminal) as one line: its message, and the flags it suggests."""
+    rows = [r.strip().strip("│|┃").strip() for r in boxed.strip().splitlines()[1:]]  # the first is the box's title
+    sections = [[]]
+    for row in rows:
+        if any(c.isalnum() for c in row):
+            sections[-1].append(row)
+        else:  # a rule between sections, or the bottom border
+            sections.append([])
+    sections = [part for part in sections if part]
+    message = " ".join(sections[0]) if sections else "could not parse the command line"
+    suggested = [r.split()[0] for part in sections[1:] if part[0].startswith("Perhaps")
+                 for r in part[1:] if r.startswith("--")]
+    if suggested:
+        message += f"; perhaps you meant {', '.join(suggested)}"
+    return f"{message} (train.py --help lists every flag)"
+
+
+def parse(argv: list[str]) -> TrainArgs:
+    """argv -> TrainArgs, a custom MJCF made absolute (the run folder is read from any directory later)."""
+    name = preset_named(argv)
+    errors = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(errors):
+            args = tyro.cli(TrainArgs, default=TrainArgs(preset=name, config=config_lib.PRESETS[name]), args=argv,
+                            prog="train.py", description=__doc__)
+    except SystemExit as e:
+        if e.code:
+            raise RunError(one_line(errors.getvalue())) from None
+        raise
+    if args.config.model.mjcf:
+        model = dataclasses.replace(args.config.model, mjcf=str(pathlib.Path(args.config.model.mjcf).resolve()))
+        args = dataclasses.replace(args, config=dataclasses.replace(args.config, model=model))
+    return args
 
 
 def main(argv=None):
     try:
-        cfg, flat = parse(sys.argv[1:] if argv is None else argv)
-        validate(cfg)  # a bad config fails before the compilation cache is switched on
+        args = parse(sys.argv[1:] if argv is None else argv)
+        validate(args.config)  # a bad config fails before the compilation cache is switched on
         mjx_debris.use_compilation_cache()
-        summary = train(cfg, pathlib.Path(flat.out), resume=flat.resume, force=flat.force)
+        summary = train(args.config, args.out, resume=args.resume, force=args.force)
     except (RunError, ModelError, CheckpointError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

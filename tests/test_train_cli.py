@@ -8,6 +8,8 @@ JAX and MuJoCo imports on 2 cores); those that get as far as loading the model o
 import subprocess
 import sys
 
+from typing import get_args
+
 import pytest
 from conftest import ROOT
 
@@ -39,8 +41,8 @@ def main_in_process(capsys, *args) -> tuple[int, str]:
 @pytest.mark.parametrize("args, message", [
     (["--num-envs", "0"], "train.num_envs=0: must be an integer > 0"),
     (["--batch-size", "100000", "--preset", "smoke"], "train.batch_size=100000: larger than the replay buffer"),
-    (["--alpha-c", "0.7", "--alpha-o", "0.7"], "td3.alpha_c+alpha_o=1.4: must equal 1"),
-    (["--alpha-c", "1.5", "--alpha-o", "-0.5"], "td3.alpha_c=1.5"),
+    (["--td3.alpha-c", "0.7", "--td3.alpha-o", "0.7"], "td3.alpha_c+alpha_o=1.4: must equal 1"),
+    (["--td3.alpha-c", "1.5", "--td3.alpha-o", "-0.5"], "td3.alpha_c=1.5"),
     (["--replay.episodes-per-interval", "0"], "replay.episodes_per_interval=0"),
     (["--replay.lambda-max", "1.5"], "replay.lambda_max=1.5: must be in [0, 1]"),
     (["--td3.tau", "0"], "td3.tau=0.0: must be in (0, 1]"),
@@ -48,8 +50,9 @@ def main_in_process(capsys, *args) -> tuple[int, str]:
     (["--td3.gamma", "1.0"], "td3.gamma=1.0: must be in [0, 1)"),
     (["--num-envs", "4096"], "train.task1_episodes=2500: fewer than one episode per env (train.num_envs=4096)"),
     (["--train.task2-demo-epochs", "-1"], "train.task2_demo_epochs=-1: must be an integer >= 0"),
-    (["--train.task2-teacher", "oracle"],
-     "train.task2_teacher='oracle': must be one of detour, shielded_line, shielded_reach"),
+    (["--train.task2-teacher", "oracle"], "invalid choice 'oracle' for argument '--train.task2-teacher'"),
+    (["--model.integrator", "leapfrog"], "invalid choice 'leapfrog' for argument '--model.integrator'"),
+    (["--num-envs", "many"], "Error parsing --num-envs/--train.num-envs"),
     (["--env.k-c1", "-1"], "env.k_c1=-1.0: must be >= 0"),
     (["--env.zeta", "0"], "env.zeta=0.0: must be > 0"),
     (["--env.k-o5", "0"], "env.k_o5=0.0: must be > 0"),
@@ -66,9 +69,33 @@ def test_bad_config_is_one_clear_line(tmp_path, capsys, args, message):
     assert err.startswith("error: ") and not out.exists()
 
 
-def test_unknown_cli_field(tmp_path, capsys):
+def test_unknown_cli_field_is_one_line_with_a_suggestion(tmp_path, capsys):
     code, err = main_in_process(capsys, "--td3.gama", "0.9", "--out", str(tmp_path / "run"))
-    assert code == 2 and "gama" in err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("error: Unrecognized options: --td3.gama") and "perhaps you meant --td3.gamma" in err
+
+
+def test_help_is_one_usage_line_with_help_on_every_flag(capsys):
+    """tyro alone parses the command line (no pre-parser's second usage); every flag says what it sets."""
+    with pytest.raises(SystemExit) as exit_:
+        train_script.parse(["--help"])
+    text = capsys.readouterr().out
+    assert exit_.value.code == 0 and text.count("usage:") == 1
+    assert "--preset {" + ",".join(config.PRESETS) + "}" in text
+    described, flag = {}, None
+    for row in (r.strip("│ ").rstrip() for r in text.splitlines()):
+        if row.startswith("╭") or row.endswith(" options"):  # a group's title: its text is no flag's help
+            flag = None
+            continue
+        if not any(c.isalnum() for c in row):  # a border or rule (tyro draws boxes only on a terminal)
+            continue
+        if row.startswith("--") and not row.startswith("--env.task.no-"):  # a flag (a long bool pair wraps)
+            flag = row.split()[0].rstrip(",")
+            described[flag] = ""
+        elif flag:
+            described[flag] += row
+    assert len(described) > 90
+    assert not [f for f, d in described.items() if not d.split("(default:")[0].strip()]
 
 
 @pytest.mark.parametrize("mjcf, message", [("missing.xml", "MJCF file not found"), ("bad.xml", "not valid XML")])
@@ -145,25 +172,33 @@ def test_resume_needs_checkpoints(tmp_path, capsys):
     assert code == 2 and "no checkpoints" in err
 
 
-def test_presets_are_valid_and_default_is_the_paper():
+def test_presets_are_valid_and_paper_is_the_papers_config():
     assert all(not c.problems() for c in config.PRESETS.values())
     paper = config.PRESETS["paper"]
     assert paper.td3.actor_hidden == (800, 800) and paper.td3.capture_hidden == (400, 400)
-    assert paper.td3.obstacle_hidden == (600, 600) and paper.train.seeds == 4
+    assert paper.td3.obstacle_hidden == (600, 600) and paper.train.seeds == 4 and paper == config.Config()
+    assert get_args(train_script.Preset) == tuple(config.PRESETS)
+    assert train_script.parse([]).config == config.PRESETS[config.DEFAULT_PRESET] == config.PRESETS["shielded"]
 
 
 def test_flags_change_a_preset_field_and_keep_the_rest():
-    cfg, _ = train_script.parse(["--preset", "guided", "--env.k-o4", "50", "--seeds", "2"])
+    cfg = train_script.parse(["--preset", "guided", "--env.k-o4", "50", "--seeds", "2"]).config
     assert (cfg.env.k_o4, cfg.train.seeds) == (50.0, 2)
     assert cfg.td3.imitate_planner and cfg.train.task2_demo_epochs == config.GUIDED.train.task2_demo_epochs > 0
     assert cfg.td3.actor_hidden == config.PRESETS["paper"].td3.actor_hidden
 
 
-def test_shielded_preset_is_the_measured_command():
-    """RESULTS.md's run of `--preset shielded` was this command line (research/gpu_call.sh guided-reach-shielded)."""
-    measured, _ = train_script.parse(["--preset", "guided", "--env.task.box-beyond-ee", "--env.task.candidates", "512",
-                                      "--train.task2-teacher", "shielded_reach", "--env.shield"])
-    assert config.PRESETS["shielded"] == measured != config.PRESETS["guided"]
+def test_shielded_presets_are_the_measured_commands():
+    """The notebook's runs of `--preset shielded-behind` (research/gpu_call.sh guided-reach-shielded) and of `--preset
+    shielded`: the paper's config and its four task-2 departures, nothing else."""
+    measured = train_script.parse(["--preset", "guided", "--env.task.box-beyond-ee", "--env.task.candidates", "512",
+                                   "--train.task2-teacher", "shielded_reach", "--env.shield"]).config
+    assert config.PRESETS["shielded-behind"] == measured != config.PRESETS["guided"]
+    departures = train_script.parse(["--preset", "paper", "--env.shield", "--env.k-o4", "100",
+                                     "--td3.imitation-weight", "2", "--td3.imitate-planner",
+                                     "--train.task2-demo-epochs", "40", "--train.task2-episodes", "4000",
+                                     "--train.task2-teacher", "shielded_reach"]).config
+    assert config.PRESETS["shielded"] == departures
 
 
 def test_config_round_trips_through_json():
