@@ -17,7 +17,7 @@ import json
 import os
 import pathlib
 import sys
-from typing import Annotated, Literal, get_args
+from typing import Annotated, Literal
 
 import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 import tyro
