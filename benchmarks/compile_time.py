@@ -211,9 +211,9 @@ def part_sizes(task: training.Task) -> dict:
     floor = env_lib.obstacle_return_floor(cfg.env, cfg.td3.gamma)
     batch = jax.eval_shape(lambda b, k: replay.sample_uniform(b, k, cfg.train.batch_size), carry.buffer, key)
     update = lambda actor: lambda a, b, k: td3.update(  # noqa: E731
-        a, b, k, cfg.td3, train_capture=task.task == 1 or cfg.td3.capture_learns_in_task2,
-        use_obstacle=task.task == 2, update_actor=actor, obstacle_floor=floor,
-        imitate=None if task.task == 1 else jnp.zeros(cfg.train.batch_size, bool))
+        a, b, k, cfg.td3, train_capture=task.stage.capture_learns, use_obstacle=task.stage.sees_obstacle,
+        update_actor=actor, obstacle_floor=floor,
+        imitate=jnp.zeros(cfg.train.batch_size, bool) if task.stage.prioritized else None)
     jobs = {
         "mjx.step (one env)": (lambda d: mjx.step(robot.mjx, d), (one.data,)),
         "mjx.forward (one env)": (lambda d: mjx.forward(robot.mjx, d), (one.data,)),
@@ -233,7 +233,7 @@ def part_sizes(task: training.Task) -> dict:
         "td3.update with actor": (update(True), (carry.agent, batch, key)),
         "training learn_step (one seed, policy_delay updates)": (lambda c: task.learn_step(c, None), (carry,)),
     }
-    if task.task == 2:
+    if task.stage.prioritized:
         jobs["replay.rank_and_transfer"] = (replay.rank_and_transfer, (carry.per, carry.buffer, carry.priority))
     out = {}
     for name, (fn, args) in jobs.items():

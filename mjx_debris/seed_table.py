@@ -8,10 +8,10 @@ Usage: mjx-debris-seed-table (or python -m mjx_debris.seed_table) METRICS_CSV [-
 Prints, for the chosen epochs of the task (default: those in which every seed ended episodes, as task 1's
 synchronous episodes do), one table per key with a column per seed; with --window N instead the rates over each
 N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch), or with --spans
-over each given span of epochs; then `run.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs'
+over each given span of epochs; then `solved.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs'
 episodes reached the bars, per seed; the planner's demonstration epochs do not count, read from the config.json
 beside metrics.csv, else from --preset's config, by default the paper's, which has none).
-With --figures DIR also train.py's PNGs of the run (`run.figures`), drawn from metrics.csv alone: for a run of
+With --figures DIR also train.py's PNGs of the run (`solved.figures`), drawn from metrics.csv alone: for a run of
 which only metrics.csv came back from a device (E_p from the config.json beside it, else --preset's).
 Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
 """
@@ -23,7 +23,8 @@ import pathlib
 
 import numpy as np
 
-from mjx_debris import config, run
+from mjx_debris import config
+from mjx_debris.solved import episode_rate, figures, solve_times
 
 PER_SEED = ("episodes", "success_rate", "collision_rate", "return_c", "action_at_bound", "distance", "capture_q")
 
@@ -44,13 +45,13 @@ def history_from_csv(path: str) -> list[dict]:
 
 def pooled(rows: dict[int, dict], key: str, spans: list[tuple[int, int]]) -> list[tuple[int, int, np.ndarray,
                                                                                      np.ndarray, float]]:
-    """(first epoch, last epoch, episodes per seed, `run.episode_rate` of key per seed (NaN where none ended), the
+    """(first epoch, last epoch, episodes per seed, `solved.episode_rate` of key per seed (NaN where none ended), the
     same over all seeds) over the epochs first..last of each span."""
     out = []
     for first, last in spans:
         chunk = [rows[e] for e in sorted(rows) if first <= e <= last]
         seeds = len(chunk[0]["episodes"])
-        rates = [run.episode_rate(chunk, key, seed) for seed in range(seeds)] + [run.episode_rate(chunk, key)]
+        rates = [episode_rate(chunk, key, seed) for seed in range(seeds)] + [episode_rate(chunk, key)]
         rates = [np.nan if r is None else r for r in rates]
         out.append((first, last, np.array([h["episodes"] for h in chunk], float).sum(0), np.array(rates[:-1]),
                     rates[-1]))
@@ -115,11 +116,11 @@ def main(argv=None):
     saved = pathlib.Path(a.metrics_csv).with_name("config.json")  # the run's, for its demonstration epochs
     cfg = (config.from_dict(config.Config, json.loads(saved.read_text())) if saved.exists()
            else config.PRESETS[a.preset])
-    solved = run.solve_times(cfg, history)
+    solved = solve_times(cfg, history)
     print(json.dumps({"task": a.task, **solved[a.task]}))
     if a.figures:
         a.figures.mkdir(parents=True, exist_ok=True)
-        for path in run.figures(a.figures, cfg, history, solved):
+        for path in figures(a.figures, cfg, history, solved):
             print(f"figure: {path}")
 
 

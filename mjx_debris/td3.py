@@ -305,7 +305,86 @@ def _critic_step(net, pair: CriticPair, obs, action, y, opt, train: bool):
 
 
 def _soft(do: jnp.ndarray, tau: float, target, online):
+    """Eqs. (27)-(28): target <- tau * online + (1 - tau) * target where do, else unchanged."""
     return jax.tree.map(lambda t, o: jnp.where(do, tau * o + (1.0 - tau) * t, t), target, online)
+
+
+def critic_steps(state: TD3State, batch: Transition, y: dict, config: TD3Config, *, train_capture: bool,
+                 use_obstacle: bool):
+    """Eqs. (23)/(39): one Adam step of each trained critic towards its targets y; the capture pair's loss and mean
+    Q also where it is frozen. Returns (capture, obstacle, metrics, finite)."""
+    opt = _optimizer(config.critic_lr, config.max_grad_norm)
+    capture, c_loss, c_q, finite = _critic_step(
+        state.capture_net, state.capture, batch.obs_c, batch.action, y["capture"], opt, train_capture
+    )
+    metrics = {"capture_critic_loss": c_loss, "capture_q": c_q}
+    obstacle = state.obstacle
+    if use_obstacle:
+        obstacle, o_loss, o_q, o_finite = _critic_step(
+            state.obstacle_net, state.obstacle, obstacle_input(config, batch.obs_c, batch.obs_o), batch.action,
+            y["obstacle"], opt, True
+        )
+        finite = finite & o_finite
+        metrics.update(obstacle_critic_loss=o_loss, obstacle_q=o_q)
+    return capture, obstacle, metrics, finite
+
+
+def actor_objective(state: TD3State, capture: CriticPair, obstacle: CriticPair, batch: Transition,
+                    config: TD3Config, *, use_obstacle: bool, imitate: jnp.ndarray | None):
+    """J(theta) of eq. (41), alpha_c min_k Q_ck + alpha_o min_k Q_ok averaged over the minibatch (eq. (26),
+    mean min_k Q_ck, without the obstacle pair), minus the imitation and saturation terms where the config has
+    them: a function of the actor's parameters."""
+    actor_obs = _actor_input(batch.obs_c, batch.obs_o, use_obstacle)
+    obstacle_obs = obstacle_input(config, batch.obs_c, batch.obs_o)
+
+    def critic_value(action):
+        q_c = apply_twin(state.capture_net, capture.params, batch.obs_c, action).min(axis=0)
+        if not use_obstacle:
+            return jnp.mean(q_c)
+        q_o = apply_twin(state.obstacle_net, obstacle.params, obstacle_obs, action).min(axis=0)
+        q = config.alpha_c * q_c + config.alpha_o * q_o
+        if not (config.imitation_weight and imitate is not None):
+            return jnp.mean(q)
+        target = batch.action if batch.expert_action is None else batch.expert_action
+        gap = jnp.sum((action - target) ** 2, axis=-1)
+        cloning = jnp.sum(jnp.where(imitate, gap, 0.0)) / jnp.maximum(jnp.sum(imitate), 1)
+        return jnp.mean(q) - config.imitation_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * cloning
+
+    def objective(actor_params):
+        if not config.saturation_penalty:
+            return critic_value(state.actor_net.apply(actor_params, actor_obs))
+        z = state.actor_net.apply(actor_params, actor_obs, pre_tanh=True)
+        excess = jnp.maximum(jnp.abs(z) - SATURATION_EDGE, 0.0)
+        return critic_value(jnp.tanh(z)) - config.saturation_penalty * jnp.mean(excess ** 2)
+
+    return objective
+
+
+def actor_step(state: TD3State, objective, config: TD3Config, update_actor: bool | None):
+    """Gradient ascent on the objective, one Adam step, on the policy_delay-th updates (by the step counter, or as
+    the static update_actor says). Returns (params, opt_state, objective before the step or None, did it,
+    finite)."""
+    opt = _optimizer(config.actor_lr, config.max_grad_norm)
+
+    def step(_):
+        j, grads = jax.value_and_grad(objective)(state.actor_params)
+        ascent = jax.tree.map(jnp.negative, grads)
+        updates, opt_state = opt.update(ascent, state.actor_opt_state, state.actor_params)
+        params = optax.apply_updates(state.actor_params, updates)
+        return params, opt_state, j, _all_finite(grads) & jnp.isfinite(j)
+
+    def hold(_):
+        j = objective(state.actor_params)
+        return state.actor_params, state.actor_opt_state, j, jnp.isfinite(j)
+
+    if update_actor is None:
+        do_actor = (state.step + 1) % config.policy_delay == 0
+        params, opt_state, j, finite = jax.lax.cond(do_actor, step, hold, None)
+        return params, opt_state, j, do_actor, finite
+    if update_actor:
+        params, opt_state, j, finite = step(None)
+        return params, opt_state, j, jnp.array(True), finite
+    return state.actor_params, state.actor_opt_state, None, jnp.array(False), jnp.array(True)
 
 
 def update(
@@ -339,65 +418,13 @@ def update(
     actor update; absent when update_actor=False),
     actor_updated, skipped.
     """
-    critic_opt = _optimizer(config.critic_lr, config.max_grad_norm)
-    actor_opt = _optimizer(config.actor_lr, config.max_grad_norm)
     y = target_values(state, batch, key, config, use_obstacle=use_obstacle, obstacle_floor=obstacle_floor)
-
-    capture, c_loss, c_q, finite = _critic_step(
-        state.capture_net, state.capture, batch.obs_c, batch.action, y["capture"], critic_opt, train_capture
-    )
-    metrics = {"capture_critic_loss": c_loss, "capture_q": c_q}
-    obstacle, obstacle_obs = state.obstacle, obstacle_input(config, batch.obs_c, batch.obs_o)
-    if use_obstacle:
-        obstacle, o_loss, o_q, o_finite = _critic_step(
-            state.obstacle_net, state.obstacle, obstacle_obs, batch.action, y["obstacle"], critic_opt, True
-        )
-        finite = finite & o_finite
-        metrics.update(obstacle_critic_loss=o_loss, obstacle_q=o_q)
-
-    actor_obs = _actor_input(batch.obs_c, batch.obs_o, use_obstacle)
-
-    def critic_objective(action):
-        q_c = apply_twin(state.capture_net, capture.params, batch.obs_c, action).min(axis=0)
-        if not use_obstacle:
-            return jnp.mean(q_c)
-        q_o = apply_twin(state.obstacle_net, obstacle.params, obstacle_obs, action).min(axis=0)
-        q = config.alpha_c * q_c + config.alpha_o * q_o
-        if not (config.imitation_weight and imitate is not None):
-            return jnp.mean(q)
-        target = batch.action if batch.expert_action is None else batch.expert_action
-        gap = jnp.sum((action - target) ** 2, axis=-1)
-        cloning = jnp.sum(jnp.where(imitate, gap, 0.0)) / jnp.maximum(jnp.sum(imitate), 1)
-        return jnp.mean(q) - config.imitation_weight * jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) * cloning
-
-    def objective(actor_params):
-        if not config.saturation_penalty:
-            return critic_objective(state.actor_net.apply(actor_params, actor_obs))
-        z = state.actor_net.apply(actor_params, actor_obs, pre_tanh=True)
-        excess = jnp.maximum(jnp.abs(z) - SATURATION_EDGE, 0.0)
-        return critic_objective(jnp.tanh(z)) - config.saturation_penalty * jnp.mean(excess ** 2)
-
-    def actor_step(_):
-        j, grads = jax.value_and_grad(objective)(state.actor_params)
-        ascent = jax.tree.map(jnp.negative, grads)
-        updates, opt_state = actor_opt.update(ascent, state.actor_opt_state, state.actor_params)
-        params = optax.apply_updates(state.actor_params, updates)
-        return params, opt_state, j, _all_finite(grads) & jnp.isfinite(j)
-
-    def actor_hold(_):
-        j = objective(state.actor_params)
-        return state.actor_params, state.actor_opt_state, j, jnp.isfinite(j)
-
-    if update_actor is None:
-        do_actor = (state.step + 1) % config.policy_delay == 0
-        actor_params, actor_opt_state, j, a_finite = jax.lax.cond(do_actor, actor_step, actor_hold, None)
+    capture, obstacle, metrics, finite = critic_steps(state, batch, y, config, train_capture=train_capture,
+                                                      use_obstacle=use_obstacle)
+    objective = actor_objective(state, capture, obstacle, batch, config, use_obstacle=use_obstacle, imitate=imitate)
+    actor_params, actor_opt_state, j, do_actor, a_finite = actor_step(state, objective, config, update_actor)
+    if j is not None:
         metrics["actor_objective"] = j
-    elif update_actor:
-        do_actor = jnp.array(True)
-        actor_params, actor_opt_state, metrics["actor_objective"], a_finite = actor_step(None)
-    else:
-        do_actor, actor_params, actor_opt_state, a_finite = (jnp.array(False), state.actor_params,
-                                                             state.actor_opt_state, jnp.array(True))
     finite = finite & a_finite
 
     if train_capture:
@@ -411,7 +438,7 @@ def update(
         capture=capture,
         obstacle=obstacle,
     )
-    kept = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)
+    kept = jax.tree.map(lambda new, old: jnp.where(finite, new, old), candidate, state)  # a non-finite step: none
     skipped = jnp.logical_not(finite)
     new_state = kept.replace(
         step=state.step + 1, skipped_updates=state.skipped_updates + skipped.astype(jnp.int32)

@@ -10,9 +10,7 @@
 Every config field is a flag, e.g. --td3.gamma 0.98 --env.k-o5 0.04; the preset gives their defaults.
 """
 
-import contextlib
 import dataclasses
-import io
 import json
 import os
 import pathlib
@@ -22,10 +20,12 @@ from typing import Annotated, Literal
 import mjx_debris  # (first: the XLA CPU flag before JAX starts)
 import tyro
 
+from mjx_debris import cli
 from mjx_debris import config as config_lib
 from mjx_debris.checkpoint import CheckpointError
+from mjx_debris.compile_ahead import compiling
 from mjx_debris.model import ModelError
-from mjx_debris.run import RunError, compiling, train, validate
+from mjx_debris.run import RunError, train, validate
 
 Preset = Literal["shielded", "paper", "behind", "smoke", "guided", "shielded-behind"]  # config_lib.PRESETS' names
 
@@ -57,36 +57,11 @@ def preset_named(argv: list[str]) -> str:
     return name
 
 
-def one_line(boxed: str) -> str:
-    """tyro's parse error (in a box, or plain where stderr is no terminal) as one line: its message, and the flags it suggests."""
-    rows = [r.strip().strip("│|┃").strip() for r in boxed.strip().splitlines()[1:]]  # the first is the box's title
-    sections = [[]]
-    for row in rows:
-        if any(c.isalnum() for c in row):
-            sections[-1].append(row)
-        else:  # a rule between sections, or the bottom border
-            sections.append([])
-    sections = [part for part in sections if part]
-    message = " ".join(sections[0]) if sections else "could not parse the command line"
-    suggested = [r.split()[0] for part in sections[1:] if part[0].startswith("Perhaps")
-                 for r in part[1:] if r.startswith("--")]
-    if suggested:
-        message += f"; perhaps you meant {', '.join(suggested)}"
-    return f"{message} (train.py --help lists every flag)"
-
-
 def parse(argv: list[str]) -> TrainArgs:
     """argv -> TrainArgs, a custom MJCF made absolute (the run folder is read from any directory later)."""
     name = preset_named(argv)
-    errors = io.StringIO()
-    try:
-        with contextlib.redirect_stderr(errors):
-            args = tyro.cli(TrainArgs, default=TrainArgs(preset=name, config=config_lib.PRESETS[name]), args=argv,
-                            prog="train.py", description=__doc__)
-    except SystemExit as e:
-        if e.code:
-            raise RunError(one_line(errors.getvalue())) from None
-        raise
+    args = cli.parse(TrainArgs, argv, "train.py", __doc__,
+                     default=TrainArgs(preset=name, config=config_lib.PRESETS[name]))
     if args.config.model.mjcf:
         model = dataclasses.replace(args.config.model, mjcf=str(pathlib.Path(args.config.model.mjcf).resolve()))
         args = dataclasses.replace(args, config=dataclasses.replace(args.config, model=model))

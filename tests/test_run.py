@@ -85,7 +85,7 @@ def test_run_writes_every_output(finished_run):
 
 
 def run_marker():
-    from mjx_debris.run import MARKER
+    from mjx_debris.run_folder import MARKER
     return MARKER
 
 
@@ -93,7 +93,7 @@ def test_sigterm_while_compiling_stops_within_seconds(tmp_path, cache_env):
     """Nothing is owed while the programs compile (an empty compilation cache here): SIGTERM stops the run within
     seconds, not after the compile; the folder it leaves holds no checkpoint, so --resume says to start it again
     and a new run takes the folder without --force."""
-    from mjx_debris import run as run_lib
+    from mjx_debris import run_folder
 
     out = tmp_path / "t"
     env = cache_env | {"JAX_COMPILATION_CACHE_DIR": str(tmp_path / "empty_cache")}
@@ -112,10 +112,10 @@ def test_sigterm_while_compiling_stops_within_seconds(tmp_path, cache_env):
     assert time.perf_counter() - sent < 10, stdout
     assert proc.returncode == 0, stderr[-3000:]
     assert "SIGTERM while compiling: stopped" in stdout and '"interrupted": true' in stdout
-    assert (out / run_marker()).is_file() and not run_lib.has_checkpoint(out)
+    assert (out / run_marker()).is_file() and not run_folder.has_checkpoint(out)
     r = run("train.py", *TINY, "--out", str(out), "--resume", env=cache_env)
     assert r.returncode == 2 and "stopped before its first checkpoint" in r.stderr, r.stderr[-2000:]
-    run_lib.prepare_output(out, resume=False, force=False)  # what a new run does first: no --force needed
+    run_folder.prepare_output(out, resume=False, force=False)  # what a new run does first: no --force needed
 
 
 def test_load_policy_acts_like_the_saved_actor(finished_run):
@@ -151,12 +151,12 @@ def test_load_policy_acts_like_the_saved_actor(finished_run):
 def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
     """Task-2 epochs bring the obstacle critic's fields: metrics.csv gains their columns (task-1 rows empty there),
     and a Logger made from that history, as a resume in task 2 makes it, writes the same file."""
-    from mjx_debris import run as run_lib
+    from mjx_debris.progress import Logger
 
     task1 = {"episodes": [1, 2], "return_c": [-1.0, -2.0], "task": 1, "epoch": 1, "env_steps": 10}
     history = [task1, task1 | {"task": 2, "epoch": 2, "obstacle_q": [0.5, 0.25]},
                task1 | {"task": 2, "epoch": 3, "obstacle_q": [0.75, 1.0]}]
-    logger = run_lib.Logger(tmp_path, [])
+    logger = Logger(tmp_path, [])
     for h in history:
         logger.log(h)
     with open(tmp_path / "metrics.csv", newline="") as f:
@@ -165,18 +165,18 @@ def test_metrics_csv_keeps_one_column_per_field_across_tasks(tmp_path):
     assert [(r["epoch"], r["seed"], r["obstacle_q"]) for r in rows] == [
         ("1", "0", ""), ("1", "1", ""), ("2", "0", "0.5"), ("2", "1", "0.25"), ("3", "0", "0.75"), ("3", "1", "1.0")]
     written = (tmp_path / "metrics.csv").read_text()
-    run_lib.Logger(tmp_path, history)
+    Logger(tmp_path, history)
     assert (tmp_path / "metrics.csv").read_text() == written
 
 
 def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
     """mjx_debris/seed_table.py rebuilds train.py's history from metrics.csv (per-seed lists, task and epoch)."""
     from mjx_debris.seed_table import history_from_csv
-    from mjx_debris import run as run_lib
+    from mjx_debris.progress import Logger
 
     history = [{"task": t, "epoch": e, "env_steps": 10 * e, "wall_seconds": 1.5 * e, "episodes": [4, 0],
                 "success_rate": [0.75, float("nan")], "return_c": [-1.0, -2.0]} for t, e in ((1, 1), (1, 2), (2, 1))]
-    logger = run_lib.Logger(tmp_path, [])
+    logger = Logger(tmp_path, [])
     for h in history:
         logger.log(h)
     back = history_from_csv(str(tmp_path / "metrics.csv"))
@@ -187,9 +187,9 @@ def test_seed_table_reads_back_the_history_the_logger_wrote(tmp_path):
 
 def test_seed_table_draws_a_runs_figures_from_its_metrics_csv(tmp_path):
     from mjx_debris import seed_table
-    from mjx_debris import run as run_lib
+    from mjx_debris.progress import Logger
 
-    logger = run_lib.Logger(tmp_path, [])
+    logger = Logger(tmp_path, [])
     for t, epochs in ((1, 12), (2, 12)):
         for e in range(1, epochs + 1):
             logger.log({"task": t, "epoch": e, "env_steps": 40 * e, "wall_seconds": 2.0 * e + 30 * (t - 1),
@@ -205,9 +205,10 @@ def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, cap
     """Without a config.json beside metrics.csv, --preset names the run's config: the guided presets' 42 epochs of
     warm-up and demonstrations (all captured here) cannot solve task 2, and the actor's 10 after them (half) do not."""
     from mjx_debris import seed_table
-    from mjx_debris import run as run_lib
+    from mjx_debris.progress import Logger
+    from mjx_debris.solved import RATE_WINDOW
 
-    logger = run_lib.Logger(tmp_path, [])
+    logger = Logger(tmp_path, [])
     for e in range(1, 53):
         rate = 1.0 if e <= 42 else 0.5
         logger.log({"task": 2, "epoch": e, "env_steps": 40 * e, "wall_seconds": 2.0 * e, "episodes": [4],
@@ -216,7 +217,7 @@ def test_seed_table_reads_the_demonstration_epochs_from_the_preset(tmp_path, cap
     for preset in ("paper", "shielded"):
         seed_table.main([str(tmp_path / "metrics.csv"), "--task", "2", "--keys", "success_rate", "--preset", preset])
         solved[preset] = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["seeds"][0]
-    assert solved["paper"]["epoch"] == run_lib.RATE_WINDOW and solved["shielded"] is None
+    assert solved["paper"]["epoch"] == RATE_WINDOW and solved["shielded"] is None
 
 
 def test_seed_table_windows_weight_each_epoch_by_its_episodes():
@@ -237,7 +238,7 @@ def test_seed_table_windows_weight_each_epoch_by_its_episodes():
 
 
 def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
-    from mjx_debris.run import final_rate
+    from mjx_debris.solved import final_rate
     # Task 1's synchronous episodes end every 10th epoch: the last 10 epochs (50-59) hold one such epoch.
     history = [{"task": 1, "episodes": [256, 256] if e % 10 == 0 else [0, 0],
                 "success_rate": [e / 100, e / 50] if e % 10 == 0 else [float("nan")] * 2} for e in range(1, 60)]
@@ -249,8 +250,8 @@ def test_summary_rates_come_from_the_last_epochs_not_the_whole_task():
 
 
 def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
-    from mjx_debris import config, run
-    from mjx_debris.run import figures, time_to_solve
+    from mjx_debris import config, solved
+    from mjx_debris.solved import figures, time_to_solve
     nan = float("nan")
     # Task 1, 2 seeds, episodes ending every 10th epoch: seed 0 passes 0.9 at epoch 20, seed 1 at epoch 30.
     rates = {10: [0.5, 0.2], 20: [0.95, 0.6], 30: [1.0, 0.92]}
@@ -274,7 +275,7 @@ def test_time_to_solve_is_the_first_full_window_past_the_bars(tmp_path):
     # Every epoch a demonstration (a run that ends inside them): each seed unsolved, none missing.
     assert time_to_solve(history, 2, acting_from=13) == {"seeds": [None, None], "all_seeds_wall_seconds": None}
     guided = config.PRESETS["guided"]
-    assert [run.first_acting_epoch(c, t) for c in (config.Config(), guided) for t in (1, 2)] == [1, 1, 1, 43]
+    assert [solved.first_acting_epoch(c, t) for c in (config.Config(), guided) for t in (1, 2)] == [1, 1, 1, 43]
     made = figures(tmp_path, config.Config(), history, {t: time_to_solve(history, t) for t in (1, 2)})
     assert tmp_path / "time_to_solve.png" in made
     assert (tmp_path / "time_to_solve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

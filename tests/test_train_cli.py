@@ -108,7 +108,7 @@ def test_bad_mjcf_is_one_clear_line(tmp_path, mjcf, message):
 
 def run_folder(path, checkpoint: bool):
     """A folder as train.py leaves it (its marker, outputs, a finished checkpoint or none), with a user's notes."""
-    from mjx_debris.run import MARKER
+    from mjx_debris.run_folder import MARKER
     (path / "checkpoints" / ("3" if checkpoint else "3.orbax-checkpoint-tmp-1")).mkdir(parents=True)
     (path / "tensorboard").mkdir()
     for name in (MARKER, "config.json", "metrics.jsonl", "metrics.csv", "task2_success.png", "eval_train.json"):
@@ -151,7 +151,7 @@ def test_out_that_is_no_folder_is_one_clear_line(tmp_path, capsys, make, message
 
 
 def test_force_replaces_only_what_train_py_wrote(tmp_path):
-    from mjx_debris.run import MARKER, prepare_output
+    from mjx_debris.run_folder import MARKER, prepare_output
     out = run_folder(tmp_path / "run", checkpoint=True)
     prepare_output(out, resume=False, force=True)
     assert sorted(p.name for p in out.iterdir()) == sorted([MARKER, "notes.txt", "sketch.png"])
@@ -159,7 +159,7 @@ def test_force_replaces_only_what_train_py_wrote(tmp_path):
 
 
 def test_a_run_stopped_before_its_first_checkpoint_is_reused_without_force(tmp_path):
-    from mjx_debris.run import MARKER, RunError, prepare_output
+    from mjx_debris.run_folder import MARKER, RunError, prepare_output
     out = run_folder(tmp_path / "run", checkpoint=False)
     with pytest.raises(RunError, match="stopped before its first checkpoint"):
         prepare_output(out, resume=True, force=False)
