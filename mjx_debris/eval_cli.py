@@ -6,19 +6,46 @@
     python eval.py runs/default --shield              # task 2: actions through planner.shield (env.shield)
     python eval.py runs/default --video out.mp4       # also renders seed 0's first episode
     python eval.py runs/default --video out.mp4 --video-episodes 4
+
 The last stdout line is one JSON object with success_rate, collision_rate, mean_final_distance, episodes.
 --video uses MuJoCo's renderer with MUJOCO_GL (egl where unset; osmesa also works without a screen) and writes
 an MP4, or a PNG strip of frames (out.png) where imageio has no ffmpeg. Where no renderer can be created it
 stops before evaluating, with a one-line error and exit status 2.
 """
 
-import argparse
+import dataclasses
 import json
 import os
 import pathlib
 import sys
+from typing import Annotated, Literal
 
 import mjx_debris  # (first: the XLA CPU flag before JAX starts)
+import tyro
+
+from mjx_debris import cli
+
+Scenario = Literal["train", "far_targets", "light_base", "heavy_base", "steep_obstacle"]  # evaluate.SCENARIOS
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalArgs:
+    """What eval.py measures: which checkpoint, how many episodes, under which scenario."""
+
+    # a run directory written by train.py (or its checkpoints/)
+    checkpoint: Annotated[pathlib.Path, tyro.conf.Positional, tyro.conf.arg(metavar="RUN_DIR")]
+    step: int | None = None  # checkpoint step; None: the latest
+    episodes: int = 64  # episodes per seed
+    task: Literal[1, 2] | None = None  # the task whose env the policy runs in; None: the checkpoint's
+    seed: int = 0  # PRNG seed of the evaluation's starts and scenes
+    scenario: Scenario = "train"  # the training distribution, or one the policy was not trained on (docs/evaluation.md)
+    noise: float = 0.0  # std of the exploration noise on every action, as in training (0: mu(s) itself)
+    # task 2: every action through planner.shield, the planner's barrier on the box (env.shield; on where the
+    # checkpoint's config has it)
+    shield: bool = False
+    report: pathlib.Path | None = None  # JSON report path; None: RUN_DIR/eval_SCENARIO.json (_shield, _noiseSTD)
+    video: pathlib.Path | None = None  # render evaluated episodes of seed 0 to this MP4
+    video_episodes: int = 1  # how many episodes --video shows
 
 
 def default_report(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
@@ -55,23 +82,11 @@ def main(argv=None):
             return 2
     from mjx_debris import evaluate
 
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("checkpoint", type=pathlib.Path, help="a run directory written by train.py (or its checkpoints/)")
-    p.add_argument("--step", type=int, help="checkpoint step (default: latest)")
-    p.add_argument("--episodes", type=int, default=64, help="episodes per seed")
-    p.add_argument("--task", type=int, choices=(1, 2))
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scenario", default="train", choices=evaluate.SCENARIOS)
-    p.add_argument("--noise", type=float, default=0.0,
-                   help="std of the exploration noise on every action, as in training (default 0: mu(s) itself)")
-    p.add_argument("--shield", action="store_true",
-                   help="task 2: every action through planner.shield, the planner's barrier on the box (env.shield; "
-                        "on where the checkpoint's config has it)")
-    p.add_argument("--report", type=pathlib.Path,
-                   help="JSON report path (default: CHECKPOINT/eval_SCENARIO.json; eval_SCENARIO_shield.json shielded)")
-    p.add_argument("--video", type=pathlib.Path, help="render evaluated episodes of seed 0 to this MP4")
-    p.add_argument("--video-episodes", type=int, default=1, help="how many episodes --video shows (default 1)")
-    a = p.parse_args(argv)
+    try:
+        a = cli.parse(EvalArgs, args, "eval.py", __doc__)
+    except cli.CommandLineError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if a.video:
         try:
             video.check_renderer()  # fail before the evaluation, not after it

@@ -265,3 +265,15 @@ def test_steep_obstacle_turns_the_box_further_across_the_path(robot):
     beta_train, beta_steep = face_angles(train, ee)[train.blocked], face_angles(steep, ee)[steep.blocked]
     assert 2.0 - 1e-3 <= beta_train.min() and beta_train.max() <= 2.8 + 1e-3
     assert 2.8 - 1e-3 <= beta_steep.min() and beta_steep.max() <= 3.1 + 1e-3
+
+
+def test_eval_command_line_is_one_parser_with_one_line_errors(capsys):
+    """eval.py's flags through tyro like train.py's: its scenarios are evaluate's, a bad value is one line."""
+    from typing import get_args
+    assert get_args(eval_cli.Scenario) == evaluate.SCENARIOS
+    for args, message in ((["runs/none", "--scenario", "moon"], "invalid choice 'moon' for argument '--scenario'"),
+                          (["runs/none", "--episodes", "many"], "Error parsing --episodes"),
+                          ([], "Missing from eval.py: RUN_DIR")):
+        assert eval_cli.main(args) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and message in err and len(err.strip().splitlines()) == 1, err
