@@ -296,6 +296,12 @@ class Env:
         with jax.default_matmul_precision(self.cfg.physics_precision):
             return self._restart_finished(*jax.vmap(self._advance)(states, actions))
 
+    def step_batch_to_end(self, states: State, actions: jnp.ndarray) -> State:
+        """`step_batch` without the auto-reset, for a rollout that records each env's first episode only: an env
+        whose episode ended steps on from where it ended, and no reset is traced into the program."""
+        with jax.default_matmul_precision(self.cfg.physics_precision):
+            return jax.vmap(self._advance)(states, actions)[0]
+
     def _fresh(self, key: jax.Array) -> dict:
         """The State fields that a new episode sets; the others describe the step that ended the last one."""
         d, ctrl, t, obs_c, obs_o = self._start(key)

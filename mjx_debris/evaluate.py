@@ -117,7 +117,8 @@ def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Arr
             poses: bool = False, noise: float | jnp.ndarray = 0.0):
     """`episodes` episodes of each seed's policy (`agents` and `keys` stacked along a leading seed axis), per-env
     first episode: deterministic at noise 0, else with exploration noise eps_1 ~ N(0, noise^2) on every action as
-    in training (`td3.act`). Returns time-major records (steps, seeds, episodes, ...).
+    in training (`td3.act`). Returns time-major records (steps, seeds, episodes, ...); an env's records after its
+    first episode ended (active False) describe no episode (`Env.step_batch_to_end`).
 
     With `poses`, the records also hold qpos and the mocap poses (capture point, debris) each step starts from.
     The seed axis is vmapped inside the scan: a scan under a seed vmap would trace the env step twice (the
@@ -131,7 +132,7 @@ def rollout(agents: td3.TD3State, env: env_lib.Env, episodes: int, keys: jax.Arr
     def body(carry, t):
         state, active = carry
         action = act(agents, state.obs_c, state.obs_o, fold_in(k_noise, t))
-        new = jax.vmap(env.step_batch)(state, action)
+        new = jax.vmap(env.step_batch_to_end)(state, action)  # records end at each env's first episode
         done = new.terminated | new.truncated
         m = new.metrics
         record = {"active": active, "done": done & active, "success": new.final["success"],
