@@ -6,9 +6,8 @@ the workspace ball of `workspace_radius` intersected with the reach ball of `rea
 shoulder (joint 2), since "the capture point is always initialized within the manipulator workspace"
 (Section V). With the default 0.2 m workspace ball the reach ball contains it. Every agent step the
 direction of the velocity is perturbed by a Gaussian and renormalised, and where a step would leave either
-ball the velocity is mirrored about that ball's normal. The capture frame keeps the identity orientation (or, with
-`random_capture_orientation`, one drawn at the start; no reward depends on it). The debris box is parked far
-away (PARKED) and is ignored.
+ball the velocity is mirrored about that ball's normal. The capture frame keeps the identity orientation (no reward
+depends on it). The debris box is parked far away (PARKED) and is ignored.
 
 Task 2 (Section V.B): the capture point is static and rigidly attached to a rectangular box. It sits on a
 standoff of `capture_standoff` m in front of the box's +x face (a grapple fixture), so the ee can come within
@@ -26,9 +25,7 @@ families (`family`) differ in how the box obscures the path:
 - "behind" (the harder family of the first experiments): the point faces away at the face centre and the segment
   always passes through the box (unless `line_blocked` is off); with `box_beyond_ee` the box centre is farther
   from the shoulder than the start ee. `BEHIND` holds its geometry.
-`TaskState.blocked` says whether a valid placement was found. With `scene_seed` >= 0 every episode draws its
-candidates from that one seed, so the scene stays the same relative to the start ee (one reading of the paper's
-single task-2 environment, Fig. 3).
+`TaskState.blocked` says whether a valid placement was found.
 Poses are [wxyz] quaternions and world-frame positions throughout.
 """
 
@@ -82,13 +79,6 @@ class TaskConfig:
     # behind: the straight segment start ee -> capture point must pass through the box; off, the box may also lie
     # beside it
     line_blocked: bool = True
-    # task 1: draw the capture frame's orientation uniformly on SO(3) instead of the identity, so that Q_c, frozen
-    # in task 2, has seen theta_tar vary (s_c shows it only with EnvConfig.observe_capture_orientation). Off by
-    # default: on the CPU analog it slowed task 1 several-fold (RESULTS.md, "Task 2 on a CPU analog")
-    random_capture_orientation: bool = False
-    # task 2: >= 0 draws every episode's placement from this one seed, so the box and point keep their place
-    # relative to the start ee (which still varies with EnvConfig.start_perturbation); -1 draws a new scene each episode
-    scene_seed: int = -1
     # task 2: the box centre must lie farther from the shoulder (joint 2) than the start ee, so the debris is out in
     # front of the arm, not between its links and the spacecraft (RESULTS.md, "Where the box sits")
     box_beyond_ee: bool = False
@@ -118,8 +108,6 @@ class TaskConfig:
             out.append(f"env.task.near_distance={self.near_distance}: must be > 0")
         if not 0.0 <= self.lateral_offset <= 1.0:
             out.append(f"env.task.lateral_offset={self.lateral_offset}: must be in [0, 1]")
-        if not self.scene_seed >= -1:
-            out.append(f"env.task.scene_seed={self.scene_seed}: must be -1 (a new scene each episode) or a seed >= 0")
         return out
 
 
@@ -187,17 +175,15 @@ def _random_unit(key: jax.Array) -> jnp.ndarray:
 def init_task1(key: jax.Array, cfg: TaskConfig, center: jnp.ndarray, shoulder: jnp.ndarray) -> TaskState:
     """Task 1 start (Section V.A): capture point uniform in the workspace ball within reach of the shoulder (the
     first of `cfg.candidates` uniform ball points that is; the centre if none is), velocity of speed 0.02 m/s in a
-    random direction, identity orientation (uniform on SO(3) with cfg.random_capture_orientation); debris parked."""
+    random direction, identity orientation; debris parked."""
     k_dir, k_rad, k_vel = jax.random.split(key, 3)
-    k_rot = jax.random.fold_in(key, 3)
     radius = cfg.workspace_radius * jax.random.uniform(k_rad, (cfg.candidates, 1)) ** (1.0 / 3.0)
     points = center + radius * jax.vmap(_random_unit)(jax.random.split(k_dir, cfg.candidates))
     in_reach = jnp.linalg.norm(points - shoulder, axis=1) <= cfg.reach_radius
-    identity = jnp.array([1.0, 0.0, 0.0, 0.0])
     return TaskState(
         capture_pos=jnp.where(in_reach.any(), points[jnp.argmax(in_reach)], center),
         capture_vel=cfg.capture_speed * _random_unit(k_vel),
-        capture_quat=jaxlie.SO3.sample_uniform(k_rot).wxyz if cfg.random_capture_orientation else identity,
+        capture_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
         debris_pos=jnp.asarray(PARKED, jnp.float32),
         debris_quat=jnp.array([1.0, 0.0, 0.0, 0.0]),
         blocked=jnp.array(False),
@@ -254,10 +240,8 @@ def segment_box_distance(a: jnp.ndarray, b: jnp.ndarray, pos: jnp.ndarray, quat:
 def init_task2(key: jax.Array, cfg: TaskConfig, start_ee: jnp.ndarray, shoulder: jnp.ndarray,
                link_points: jnp.ndarray, base_half: float, center: jnp.ndarray) -> TaskState:
     """Task 2 start (Section V.B): static capture point on the rotated box that lies across or beside the line from
-    the start ee; the first valid of `cfg.candidates` placements of `cfg.family` (module docstring), drawn from `key`,
-    or from `cfg.scene_seed` when that is >= 0; `center`: task 1's workspace centre."""
-    if cfg.scene_seed >= 0:
-        key = jax.random.PRNGKey(cfg.scene_seed)
+    the start ee; the first valid of `cfg.candidates` placements of `cfg.family` (module docstring), drawn from `key`;
+    `center`: task 1's workspace centre."""
     through = jax.random.uniform(jax.random.fold_in(key, 1)) < cfg.through_share  # partial: this scene's kind
     points, centres, quats = jax.vmap(lambda k: _placement(k, cfg, start_ee))(jax.random.split(key, cfg.candidates))
     offsets = jnp.asarray(surface_offsets(cfg.box_half_size, 98))  # a denser grid for the base check

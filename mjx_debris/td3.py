@@ -9,8 +9,7 @@ Curriculum (docs/training.md):
           the actor is mu(s_c) and maximizes mean(min_k Q_ck), eqs. (25)-(26).
   task 2: `new_task2_state(...)`, `update(..., train_capture=False, use_obstacle=True)`;
           a fresh actor mu(s_c, s_o) maximizes eq. (41); the capture critics are frozen (no gradient step,
-          no target update; `train_capture=True` with `TD3Config.capture_learns_in_task2`) and a fresh
-          obstacle pair learns from r_o.
+          no target update) and a fresh obstacle pair learns from r_o.
 
 Observations: `Transition.obs_o` is always present. In task 1 it has size 0 (shape (..., 0)), so a task-1
 replay buffer spends no memory on it; the obstacle pair of a task-1 state then sees only the action and is
@@ -59,13 +58,8 @@ class TD3Config:
     # gradient that tanh's flat tails take away from a saturated actor (without it 3 of 8 task-1 seeds stalled with
     # half their action entries at the bound; with it none, RESULTS.md "Seeds that stall"); 0: no penalty
     saturation_penalty: float = 1.0
-    # task 2's new actor starts as the task-1 policy (its weights, zero weights on s_o) instead of at random
-    task2_actor_from_task1: bool = False
     # the obstacle critics see concat(s_c, s_o) (joint angles and velocities, ee pose and twist) instead of s_o
     obstacle_sees_capture_state: bool = False
-    # the capture critics keep learning from r_c in task 2 instead of staying frozen as in Section V.B (they still
-    # see s_c only): then Q_c also learns the task-2 states, which task 1 never shows it
-    capture_learns_in_task2: bool = False
     # not in the paper: weight beta of a behaviour-cloning term in the task-2 actor objective, eq. (41) minus
     # beta * mean|Q| * mean ||mu(s) - a||^2 over the minibatch rows from B_p whose episode ended in a capture
     # (self-imitation; mean|Q| of eq. (41)'s critic term, not differentiated, as in TD3+BC); 0: eq. (41) alone
@@ -242,16 +236,7 @@ def new_task2_state(
             f"not obs_c_dim + action_dim = {obs_c_dim + action_dim}"
         )
     fresh = init(key, config, obs_c_dim, obs_o_dim, action_dim, use_obstacle=True)
-    fresh = fresh.replace(capture=task1_state.capture, capture_net=task1_state.capture_net)
-    if not config.task2_actor_from_task1:
-        return fresh
-    layers = task1_state.actor_params["params"]
-    first = "hidden_0" if task1_state.actor_net.hidden else "out"
-    kernel = layers[first]["kernel"]
-    padded = jnp.concatenate([kernel, jnp.zeros((obs_o_dim, kernel.shape[1]), kernel.dtype)], axis=0)
-    params = {"params": {**layers, first: {**layers[first], "kernel": padded}}}
-    return fresh.replace(actor_params=params, actor_target=params,
-                         actor_opt_state=_optimizer(config.actor_lr, config.max_grad_norm).init(params))
+    return fresh.replace(capture=task1_state.capture, capture_net=task1_state.capture_net)
 
 
 def target_values(

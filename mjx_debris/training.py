@@ -45,7 +45,7 @@ def stage(cfg: Config, task: int) -> Stage:
         return Stage(task=1, episodes=cfg.train.task1_episodes, sees_obstacle=False, capture_learns=True,
                      prioritized=False, demo_epochs=0, labelled=False)
     return Stage(task=2, episodes=cfg.train.task2_episodes, sees_obstacle=True,
-                 capture_learns=cfg.td3.capture_learns_in_task2, prioritized=True,
+                 capture_learns=False, prioritized=True,
                  demo_epochs=cfg.train.task2_demo_epochs, labelled=cfg.td3.imitate_planner)
 
 

@@ -4,7 +4,7 @@ Usage: python -m research.scripted_baseline --task 2 [--policy straight|detour] 
        [--margin 0.12] [--link-push 2.0] [--turn 1.0] [--barrier 2.0] [--safe 0.1] [--spin-weight 0.1] [--momentum M]
        [--shield] [--reach-spin R] [--preset paper]
        [--face-angle LOW HIGH] [--clearance M] [--capture-distance LOW HIGH] [--reach-radius M] [--box-beside-line]
-       [--box-beyond-ee] [--workspace-radius M] [--scene-seed N] [--obstacle-gain K] [--obstacle-influence M]
+       [--box-beyond-ee] [--workspace-radius M] [--obstacle-gain K] [--obstacle-influence M]
        [--episode-steps N] [--by-reach]
 The policies are `mjx_debris.planner`'s (its docstring says how each steers):
 - straight: in task 1 it shows that the env and controller let a point be tracked, in task 2 how often the box
@@ -37,7 +37,7 @@ from mjx_debris import planner
 
 
 # the env.task fields the flags of the same names replace (--box-beside-line turns off line_blocked)
-GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "reach_radius", "workspace_radius", "scene_seed")
+GEOMETRY_FLAGS = ("face_angle", "clearance", "capture_distance", "reach_radius", "workspace_radius")
 # planner.detour's arguments after the gain, from the flags of the same names
 DETOUR_FLAGS = ("margin", "link_push", "turn", "barrier", "safe", "spin_weight")
 
@@ -127,7 +127,6 @@ def main():
     p.add_argument("--box-beyond-ee", action="store_true",
                    help="task 2: turns on env.task.box_beyond_ee (the box centre farther from the shoulder than the ee)")
     p.add_argument("--workspace-radius", type=float, help="task 1: replaces env.task.workspace_radius (m)")
-    p.add_argument("--scene-seed", type=int, help="task 2: replaces env.task.scene_seed (one scene for every episode)")
     p.add_argument("--lambda-lim", type=float, help="replaces controller.lambda_lim (the singularity field's onset)")
     p.add_argument("--episode-steps", type=int, help="replaces env.episode_steps (agent steps per episode)")
     p.add_argument("--by-reach", action="store_true",

@@ -37,13 +37,12 @@ def started(env1):
 
 def test_config_problems(robot):
     assert E.EnvConfig().problems() == []
-    bad = E.EnvConfig(k_o5=-1.0, zeta=0.0, n_l=1, k_c1=-2.0, task=T.TaskConfig(n_o=27, scene_seed=-2)).problems()
+    bad = E.EnvConfig(k_o5=-1.0, zeta=0.0, n_l=1, k_c1=-2.0, task=T.TaskConfig(n_o=27)).problems()
     assert "env.k_o5=-1.0: must be > 0" in bad
     assert "env.zeta=0.0: must be > 0" in bad
     assert "env.n_l=1: must be >= 2" in bad
     assert "env.k_c1=-2.0: must be >= 0" in bad
-    assert "env.task.scene_seed=-2: must be -1 (a new scene each episode) or a seed >= 0" in bad
-    assert any(m.startswith("env.task.n_o=27") for m in bad) and len(bad) == 6
+    assert any(m.startswith("env.task.n_o=27") for m in bad) and len(bad) == 5
     with pytest.raises(ValueError, match="env.k_o5=-1.0"):
         E.make_env(robot, E.EnvConfig(k_o5=-1.0), C.ControllerConfig(), task=1)
     with pytest.raises(ValueError, match="multiple of the model timestep 0.005"):
@@ -178,19 +177,6 @@ def test_task1_points_stay_within_reach_of_the_shoulder():
     assert from_shoulder.max() > 0.84 and np.linalg.norm(pos - np.asarray(centre), axis=1).max() > 0.45
 
 
-def test_task1_random_capture_orientation_is_uniform_on_so3():
-    """Haar measure oracle: the mean rotation matrix of uniform SO(3) samples is zero; by default it is identity."""
-    keys = jax.random.split(jax.random.key(5), 4000)
-    centre = jnp.array([0.6, 0.0, 0.9])
-    random = T.TaskConfig(random_capture_orientation=True)
-    quats = np.asarray(jax.vmap(lambda k: T.init_task1(k, random, centre, centre).capture_quat)(keys))
-    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, rtol=1e-5)
-    mean_rotation = np.asarray(jax.vmap(lambda q: jaxlie.SO3(q).as_matrix())(jnp.asarray(quats))).mean(axis=0)
-    assert np.abs(mean_rotation).max() < 0.05  # each entry's standard error is ~0.009
-    fixed = T.init_task1(keys[0], T.TaskConfig(), centre, centre).capture_quat
-    np.testing.assert_array_equal(np.asarray(fixed), [1.0, 0.0, 0.0, 0.0])
-
-
 def test_segment_box_intersection_hand_cases():
     q, h = jnp.array([1.0, 0.0, 0.0, 0.0]), (0.5, 0.5, 0.5)
     hit = lambda a, b: bool(T.segment_hits_box(jnp.array(a), jnp.array(b), jnp.zeros(3), q, h))
@@ -261,17 +247,6 @@ def test_task2_box_beyond_ee_keeps_the_box_out_in_front_of_the_arm(robot):
     assert np.all(farther[valid])
     valid, farther = beyond(T.TaskConfig(**T.BEHIND))
     assert (~farther[valid]).mean() > 0.33, (~farther[valid]).mean()
-
-
-def test_task2_scene_seed_keeps_one_scene(robot):
-    """With env.task.scene_seed set, all 256 resets from HOME get the same valid placement, and another seed a
-    different one."""
-    scenes = [task2_starts_from_home(robot, T.TaskConfig(scene_seed=seed))[0] for seed in (0, 1)]
-    for s in scenes:
-        assert np.all(np.asarray(s.blocked))
-        for field in (s.capture_pos, s.debris_pos, s.debris_quat):
-            np.testing.assert_array_equal(np.asarray(field), np.asarray(field[:1]).repeat(256, axis=0))
-    assert np.linalg.norm(np.asarray(scenes[0].capture_pos[0] - scenes[1].capture_pos[0])) > 0.05
 
 
 def test_truncation_and_auto_reset_keep_final_obs(env1, started):

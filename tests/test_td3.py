@@ -156,7 +156,7 @@ def test_task2_freezes_capture_critics_and_trains_the_rest(task1_run, task2_run)
 
 
 def test_task2_capture_critics_learn_when_asked(task1_run):
-    """train_capture with use_obstacle (TD3Config.capture_learns_in_task2): the capture pair takes an Adam step on
+    """train_capture with use_obstacle (`update`'s flags are independent): the capture pair takes an Adam step on
     every call and a soft target step (eq. 28, tau = 0.005) with the actor, next to the obstacle pair."""
     start = td3.new_task2_state(jax.random.PRNGKey(1), task1_run[0][-1], CFG, OBS_C, OBS_O, ACT)
     states, _ = _run(start, 3, OBS_O, dict(TASK2, train_capture=True), 200)
@@ -223,23 +223,6 @@ def test_new_task2_state_checks_dimensions(task1_run):
         td3.new_task2_state(jax.random.PRNGKey(0), task1_run[0][0], CFG, OBS_C, 0, ACT)
     with pytest.raises(ValueError, match="take 44 inputs"):
         td3.new_task2_state(jax.random.PRNGKey(0), task1_run[0][0], CFG, OBS_C + 1, OBS_O, ACT)
-
-
-def test_task2_actor_from_task1_acts_as_the_task1_policy(task1_run):
-    """TD3Config.task2_actor_from_task1: on any s_o the new task-2 actor returns the task-1 actor's action on s_c;
-    the capture pair is the task-1 one and the actor's Adam state starts fresh."""
-    task1 = task1_run[0][-1]
-    cfg = dataclasses.replace(CFG, task2_actor_from_task1=True)
-    start = td3.new_task2_state(jax.random.PRNGKey(1), task1, cfg, OBS_C, OBS_O, ACT)
-    rng = np.random.default_rng(5)
-    obs_c = jnp.asarray(rng.normal(size=(32, OBS_C)), jnp.float32)
-    obs_o = jnp.asarray(10 * rng.normal(size=(32, OBS_O)), jnp.float32)
-    policy = lambda state, x: state.actor_net.apply(state.actor_params, x)
-    np.testing.assert_allclose(policy(start, jnp.concatenate([obs_c, obs_o], -1)), policy(task1, obs_c), atol=1e-6)
-    assert same(start.actor_target, start.actor_params) and same(start.capture, task1.capture)
-    assert all(np.all(x == 0) for x in leaves(start.actor_opt_state))  # Adam's count and moments start at 0
-    fresh = td3.new_task2_state(jax.random.PRNGKey(1), task1, CFG, OBS_C, OBS_O, ACT)
-    assert not np.allclose(policy(fresh, jnp.concatenate([obs_c, obs_o], -1)), policy(task1, obs_c), atol=1e-3)
 
 
 @pytest.mark.parametrize("sees_c", [False, True])
