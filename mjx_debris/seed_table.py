@@ -10,7 +10,7 @@ synchronous episodes do), one table per key with a column per seed; with --windo
 N epochs in turn, weighted by the episodes that ended in them (task 2's episodes end at any epoch), or with --spans
 over each given span of epochs; then `solved.time_to_solve` of the task as JSON (the first epoch whose last 10 epochs'
 episodes reached the bars, per seed; the planner's demonstration epochs do not count, read from the config.json
-beside metrics.csv, else from --preset's config, by default the paper's, which has none).
+beside metrics.csv, else from --preset's config, by default train.py's default, `shielded`).
 With --figures DIR also train.py's PNGs of the run (`solved.figures`), drawn from metrics.csv alone: for a run of
 which only metrics.csv came back from a device (E_p from the config.json beside it, else --preset's).
 Reads metrics.csv (one row per epoch and seed, written by train.py); nothing is run, so no ceiling applies.
@@ -83,7 +83,7 @@ def main(argv=None):
     pooling.add_argument("--spans", type=span, nargs="+", metavar="FIRST-LAST",
                    help="rates over each span of epochs, weighted by their episodes (e.g. the demo epochs 3-42)")
     p.add_argument("--figures", type=pathlib.Path, help="also draw train.py's PNGs of the run into this folder")
-    p.add_argument("--preset", default="paper", choices=sorted(config.PRESETS),
+    p.add_argument("--preset", default=config.DEFAULT_PRESET, choices=sorted(config.PRESETS),
                    help="the run's preset, for its demonstration epochs, where no config.json lies beside the csv")
     a = p.parse_args(argv)
     if a.window is not None and a.window < 1:
