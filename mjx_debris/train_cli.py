@@ -1,7 +1,7 @@
 """Train the safe debris-capture policy: the full two-task curriculum.
 
-    python train.py                      # 4 seeds: task 1 as in the paper, task 2 taught and shielded (~90% / 1%)
-    python train.py --preset paper       # the paper's method alone (TD3, two critic pairs, PER): task 2 ~30%
+    python train.py                      # 4 seeds: task 1 as in the paper, task 2 taught and through a safety filter
+    python train.py --preset paper       # the paper's method alone (TD3, two critic pairs, PER): task 2 at 13-37%
     python train.py --preset smoke       # a few minutes on a 2-core CPU
     python train.py --num-envs 1024 --train.task1-episodes 10000 --train.task2-episodes 16000 \\
         --train.updates-per-epoch 2560 --out runs/big   # 4x the envs, episodes and updates: the same epochs
