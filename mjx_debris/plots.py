@@ -89,7 +89,7 @@ def solved_figure(panels: list[dict], success_bar: float, collision_bar: float, 
     """One panel per task: each seed's success rate (solid) and, in task 2, debris-collision rate (dashed) over the
     episodes of the last epochs, against wall-clock seconds since the start, the bars as grey lines and a dot where
     a seed was solved. panels: {"task", "wall_seconds" (epochs,), "success", "collisions" (epochs, seeds) or None,
-    "solved" (`run.time_to_solve`'s dict), "window"}."""
+    "solved" (`solved.time_to_solve`'s dict), "window"}."""
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
     for ax, panel in zip(axes[0], panels):
         t = np.asarray(panel["wall_seconds"], float)
