@@ -111,7 +111,7 @@ class TaskConfig:
         return out
 
 
-# The behind family as the first experiments drew it (and --preset shielded trains on): points 0.40-0.55 m out,
+# The behind family as the first experiments drew it (and --preset shielded-behind trains on): points 0.40-0.55 m out,
 # the capture face turned 115-160 deg away, task 1 in a 0.2 m ball
 BEHIND = {"family": "behind", "workspace_radius": 0.2, "capture_distance": (0.4, 0.55), "face_angle": (2.0, 2.8),
           "candidates": 128}

@@ -43,10 +43,10 @@
 #            /tmp/guided-reach
 #   guided-reach-shielded: guided-reach with every task-2 action of training through the shield (--env.shield), in
 #            /tmp/guided-reach-shielded
-#   shielded-seed1: `python train.py --preset shielded --train.seed 1` (guided-reach-shielded's config, four other
-#            seeds), in /tmp/shielded-seed1
-#   shielded-paper-scenes: `python train.py --preset shielded --env.task.no-box-beyond-ee` (the recipe on the paper's
-#            scenes, the debris anywhere the default places it), in /tmp/shielded-paper-scenes
+#   shielded-seed1: `python train.py --preset shielded-behind --train.seed 1` (guided-reach-shielded's config, four
+#            other seeds), in /tmp/shielded-seed1
+#   shielded-paper-scenes: `python train.py --preset shielded-behind --env.task.no-box-beyond-ee` (the recipe on all
+#            behind scenes, the debris anywhere that family places it), in /tmp/shielded-paper-scenes
 #   guided-eval: eval.py on the last checkpoint of the newest of /tmp/guided, /tmp/guided-* and /tmp/shielded-*,
 #            without and with the shield (128 episodes a seed, half the limit each; 130-175 s each on an H200), or for
 #            a run trained through the shield (and so evaluated through it) 256 episodes a seed without noise, then 128
@@ -131,8 +131,8 @@ case $part in
       guided-shielded) flags="$beyond --train.task2-teacher shielded_line --env.shield" ;;
       guided-reach) flags="$beyond --train.task2-teacher shielded_reach" ;;
       guided-reach-shielded) flags="$beyond --train.task2-teacher shielded_reach --env.shield" ;;
-      shielded-seed1) preset=shielded flags="--train.seed 1" ;;
-      shielded-paper-scenes) preset=shielded flags="--env.task.no-box-beyond-ee" ;;
+      shielded-seed1) preset=shielded-behind flags="--train.seed 1" ;;
+      shielded-paper-scenes) preset=shielded-behind flags="--env.task.no-box-beyond-ee" ;;
     esac
     timeout "$limit" python train.py --preset $preset $flags --out "/tmp/$part" --force >"$out/$part.log" 2>&1 ;;
   guided-eval) run=$(ls -1td /tmp/guided /tmp/guided-* /tmp/shielded-* 2>/dev/null | head -1)  # the newest guided run
