@@ -30,7 +30,6 @@ ACTION_BOUND_FLAG = 0.99
 class Stage:
     """What one task of the curriculum trains, on what, from which buffers (Section V; docs/training.md)."""
 
-    task: int  # the env's task: 1 tracks a moving point, 2 reaches a static point past the debris box
     episodes: int  # per seed, all its envs together
     sees_obstacle: bool  # the actor is mu(s_c, s_o) and the obstacle pair learns from r_o (eq. (41)); else mu(s_c)
     capture_learns: bool  # the capture pair takes gradient steps on r_c; else it stays frozen
@@ -42,10 +41,9 @@ class Stage:
 def stage(cfg: Config, task: int) -> Stage:
     """Task 1 or 2 of the curriculum under cfg."""
     if task == 1:
-        return Stage(task=1, episodes=cfg.train.task1_episodes, sees_obstacle=False, capture_learns=True,
+        return Stage(episodes=cfg.train.task1_episodes, sees_obstacle=False, capture_learns=True,
                      prioritized=False, demo_epochs=0, labelled=False)
-    return Stage(task=2, episodes=cfg.train.task2_episodes, sees_obstacle=True,
-                 capture_learns=False, prioritized=True,
+    return Stage(episodes=cfg.train.task2_episodes, sees_obstacle=True, capture_learns=False, prioritized=True,
                  demo_epochs=cfg.train.task2_demo_epochs, labelled=cfg.td3.imitate_planner)
 
 
