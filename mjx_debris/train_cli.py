@@ -27,7 +27,7 @@ from mjx_debris.compile_ahead import compiling
 from mjx_debris.model import ModelError
 from mjx_debris.run import RunError, train, validate
 
-Preset = Literal["shielded", "paper", "behind", "smoke", "guided", "shielded-behind"]  # config_lib.PRESETS' names
+Preset = Literal[tuple(config_lib.PRESETS)]  # --preset's choices: the presets' names
 
 
 @dataclasses.dataclass(frozen=True)

@@ -8,8 +8,6 @@ JAX and MuJoCo imports on 2 cores); those that get as far as loading the model o
 import subprocess
 import sys
 
-from typing import get_args
-
 import pytest
 from conftest import ROOT
 
@@ -177,7 +175,6 @@ def test_presets_are_valid_and_paper_is_the_papers_config():
     paper = config.PRESETS["paper"]
     assert paper.td3.actor_hidden == (800, 800) and paper.td3.capture_hidden == (400, 400)
     assert paper.td3.obstacle_hidden == (600, 600) and paper.train.seeds == 4 and paper == config.Config()
-    assert get_args(train_script.Preset) == tuple(config.PRESETS)
     assert train_script.parse([]).config == config.PRESETS[config.DEFAULT_PRESET] == config.PRESETS["shielded"]
 
 
