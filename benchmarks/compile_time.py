@@ -12,7 +12,7 @@ instructions (the optimized HLO of `compiled.as_text()`, fused computations' ins
   task T epoch `compose.make_task(cfg, robot, T).epoch_fn` on `training.abstract_seeds(task)`
   task T init  with --init: `task.init_fn` on `training.abstract_init_inputs(task)` (the envs' first episodes,
                the buffers, task 2's critics), which `run.train` compiles when the task starts
-  eval task T  with --eval: `evaluate.rollout` jitted as `evaluate.evaluate` does, --eval-episodes per seed, for
+  eval task T  with --eval: `evaluate.rollout_program`, as `evaluate.evaluate` runs it, --eval-episodes per seed, for
                the last of --tasks
 With --parallel the epochs' compiles run in one thread per task, as `run.train` does (their compile seconds then
 overlap). With --epochs N, then runs N epochs of each compiled task (after one warm-up) and reports the median.
@@ -317,13 +317,8 @@ def main():
         save()
     if a.eval:
         t = a.tasks[-1]
-        env = tasks_[t].env
-        agents = training.abstract_seeds(tasks_[t]).agent
-        keys = jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), cfg.train.seeds))
-        run = jax.jit(lambda ag, k, n: evaluate.rollout(ag, env, a.eval_episodes, k, cfg.env.episode_steps,
-                                                        noise=n))
-        measure(f"eval task{t} ({a.eval_episodes} episodes)", run,
-                (agents, keys, jax.ShapeDtypeStruct((), jnp.float32)), result, a.parts)
+        measure(f"eval task{t} ({a.eval_episodes} episodes)", evaluate.rollout_program(tasks_[t].env, a.eval_episodes),
+                evaluate.rollout_inputs(training.abstract_seeds(tasks_[t]).agent), result, a.parts)
         save()
     for t in a.tasks if a.init else ():
         _, row = measure(f"task{t} init", tasks_[t].init_fn, training.abstract_init_inputs(tasks_[t]), result,

@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from typing import Any, Callable
 
 import jax
 
@@ -44,49 +45,24 @@ def compiling() -> bool:
     return any(t.is_alive() for t in _compile_threads)
 
 
-class CompileAhead:
-    """A task's epoch function and, for a task that starts afresh (`with_init`), its init, traced and compiled for
-    their inputs' shapes in a daemon thread: task 2 compiles while task 1 trains, and the main thread only waits,
-    so that it can report the wait and stop within a second on a signal (an interrupted run exits without waiting
-    for the thread). XLA compiles the epoch and the init at once, off the GIL. Tracing holds the GIL, so a
-    CompileAhead given `after` starts tracing once that one has been traced, during its compile. Each traces from
-    cleared JAX caches: a program lowered after another one shares its cached pieces and comes out different, so
-    that task 2's would miss the persistent compilation cache when a resume starts in task 2."""
+class Background:
+    """Programs traced and compiled by `work()` in a daemon thread; the main thread waits on them, reporting the
+    wait, and stops within a second on a signal (an interrupted run exits without waiting for the thread)."""
 
-    def __init__(self, task: training.Task, with_init: bool, after: CompileAhead | None = None):
-        self.task, self.with_init = task, with_init
-        self.phase = "waiting for task 1 to trace" if after is not None else "tracing"
-        self._result = self._init = None
-        self.traced = threading.Event()
-        self._thread = threading.Thread(target=self._compile, args=(task, after), daemon=True)
+    def __init__(self, work: Callable[[], Any], phase: str):
+        self.phase, self._result = phase, None
+        self._thread = threading.Thread(target=self._run, args=(work,), daemon=True)
         self._thread.start()
         _compile_threads.append(self._thread)
 
-    def _compile(self, task: training.Task, after: CompileAhead | None) -> None:
+    def _run(self, work) -> None:
         try:
-            if after is not None:
-                after.traced.wait()
-            self.phase = "tracing"
-            jax.clear_caches()
-            lowered = task.epoch_fn.lower(training.abstract_seeds(task))
-            init = task.init_fn.lower(*training.abstract_init_inputs(task)) if self.with_init else None
-            self.traced.set()
-            self.phase = "compiling with XLA"
-            if init is None:
-                self._result = lowered.compile()
-            else:
-                with concurrent.futures.ThreadPoolExecutor(1) as pool:
-                    init_compiled = pool.submit(init.compile)
-                    self._result = lowered.compile()
-                    self._init = init_compiled.result()
+            self._result = work()
         except BaseException as e:  # re-raised in the main thread by get()
             self._result = e
-        finally:
-            self.traced.set()
 
     def describe(self) -> str:
-        programs = "epoch and init" if self.with_init else "epoch"
-        return f"task {self.task.task}'s {programs} ({self.phase})"
+        return self.phase
 
     def ready(self) -> bool:
         return not self._thread.is_alive()
@@ -113,13 +89,67 @@ class CompileAhead:
         return not interrupt.requested
 
     def get(self):
-        """The compiled epoch function (blocks until it is compiled; re-raises a failed compile)."""
+        """What `work` returned (blocks until it is compiled; re-raises a failed compile)."""
         self._thread.join()
         if isinstance(self._result, BaseException):
             raise self._result
         return self._result
 
+
+class CompileAhead(Background):
+    """A task's epoch function and, for a task that starts afresh (`with_init`), its init, traced and compiled for
+    their inputs' shapes in the background: task 2 compiles while task 1 trains. XLA compiles the epoch and the
+    init at once, off the GIL. Tracing holds the GIL, so a CompileAhead given `after` starts tracing once that one
+    has been traced, during its compile. Each traces from cleared JAX caches: a program lowered after another one
+    shares its cached pieces and comes out different, so that task 2's would miss the persistent compilation cache
+    when a resume starts in task 2."""
+
+    def __init__(self, task: training.Task, with_init: bool, after: CompileAhead | None = None):
+        self.task, self.with_init, self._init = task, with_init, None
+        self.traced = threading.Event()
+        super().__init__(lambda: self._compile(after), "waiting for task 1 to trace" if after else "tracing")
+
+    def _compile(self, after: CompileAhead | None):
+        try:
+            if after is not None:
+                after.traced.wait()
+            self.phase = "tracing"
+            jax.clear_caches()
+            lowered = self.task.epoch_fn.lower(training.abstract_seeds(self.task))
+            init = self.task.init_fn.lower(*training.abstract_init_inputs(self.task)) if self.with_init else None
+            self.traced.set()
+            self.phase = "compiling with XLA"
+            if init is None:
+                return lowered.compile()
+            with concurrent.futures.ThreadPoolExecutor(1) as pool:
+                init_compiled = pool.submit(init.compile)
+                epoch = lowered.compile()
+                self._init = init_compiled.result()
+                return epoch
+        finally:
+            self.traced.set()
+
+    def describe(self) -> str:
+        programs = "epoch and init" if self.with_init else "epoch"
+        return f"task {self.task.task}'s {programs} ({self.phase})"
+
     def init_seeds(self, key: jax.Array, agents) -> training.Carry:
         """`training.init_seeds` of the task through its init compiled here (blocks until both are compiled)."""
         self.get()
         return training.init_seeds(self.task, key, agents, self._init)
+
+
+class CompileEvaluation(Background):
+    """The final evaluation's rollout, lowered by `lower` (`evaluate.lowered_rollout`) and compiled in the
+    background once `after`, the last task's programs, are compiled: while that task trains."""
+
+    def __init__(self, lower: Callable[[], jax.stages.Lowered], after: CompileAhead | None):
+        super().__init__(lambda: self._compile(lower, after), "the final evaluation's rollout (waiting for the last task's programs)")
+
+    def _compile(self, lower, after: CompileAhead | None):
+        if after is not None:
+            after._thread.join()
+        self.phase = "the final evaluation's rollout (tracing)"
+        lowered = lower()
+        self.phase = "the final evaluation's rollout (compiling with XLA)"
+        return lowered.compile()

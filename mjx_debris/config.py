@@ -46,6 +46,9 @@ class LoopConfig:
     # "shielded_line", the straight line through planner.shield, or "shielded_reach", that with the manipulability spin
     task2_teacher: Teacher = "detour"
     checkpoint_every: int = 25  # epochs (also at the end of each task)
+    # episodes a seed of the final policy's deterministic evaluation (eval.py's, RUN_DIR/eval_train*.json), its
+    # program compiled while task 2 trains; 0: none
+    final_eval_episodes: int = 64
     max_skipped_fraction: float = 0.1  # stop (with a checkpoint) when more updates than this were non-finite
     seed: int = 0  # PRNG seed of the run: its seeds are jax.random.split(PRNGKey(seed), seeds)
 
@@ -60,7 +63,7 @@ class LoopConfig:
             out.append(f"train.max_skipped_fraction={self.max_skipped_fraction}: must be in [0, 1]")
         if self.task2_teacher not in TEACHERS:
             out.append(f"train.task2_teacher={self.task2_teacher!r}: must be one of {', '.join(TEACHERS)}")
-        for name in ("warmup_epochs", "task2_demo_epochs"):
+        for name in ("warmup_epochs", "task2_demo_epochs", "final_eval_episodes"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 0):
                 out.append(f"train.{name}={value}: must be an integer >= 0")

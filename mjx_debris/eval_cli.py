@@ -48,14 +48,6 @@ class EvalArgs:
     video_episodes: int = 1  # how many episodes --video shows
 
 
-def default_report(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
-    """RUN_DIR/eval_SCENARIO.json, with _shield for a shielded policy and _noiseSTD for a noisy one, so that evals
-    of one run with other settings do not overwrite each other."""
-    shield = "_shield" if report["shield"] else ""
-    noise = f"_noise{report['noise']:g}" if report["noise"] else ""
-    return run_dir / f"eval_{report['scenario']}{shield}{noise}.json"
-
-
 def table(report: dict) -> str:
     """The report's statistics, one row per seed and overall, each column as wide as its name."""
     keys = [k for k in report["overall"] if k != "episodes"]
@@ -103,7 +95,7 @@ def main(argv=None):
         os._exit(2)  # after a failed restore, orbax's worker threads print tracebacks during a normal shutdown
     print(table(report))
     run_dir = a.checkpoint.parent if a.checkpoint.name == "checkpoints" else a.checkpoint
-    out = a.report or default_report(run_dir, report)
+    out = a.report or evaluate.report_path(run_dir, report)
     out.write_text(json.dumps(report, indent=2))
     print(f"report: {out}")
     if "video" in report:

@@ -189,13 +189,56 @@ def summarize(rec: dict, control_period: float, task: int) -> dict:
     }
 
 
+def eval_env(cfg: Config, task: int, scenario: str = "train", shield: bool = False):
+    """(config, robot, env) that `evaluate` runs a policy of `cfg` in: the scenario's config, through the shield
+    where `shield` or the config asks (`compose.make_env`)."""
+    ecfg = scenario_config(cfg, scenario)
+    if shield:
+        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(ecfg.env, shield=True))
+    robot = model.load(ecfg.model)
+    return ecfg, robot, compose.make_env(robot, ecfg, task)
+
+
+def rollout_program(env: env_lib.Env, episodes: int, poses: bool = False):
+    """`rollout` jitted as `evaluate` runs it: (agents, keys, noise) -> records."""
+    def evaluation_rollout(agents, keys, noise):
+        return rollout(agents, env, episodes, keys, env.cfg.episode_steps, poses=poses, noise=noise)
+
+    return jax.jit(evaluation_rollout)
+
+
+def rollout_inputs(agents_like) -> tuple:
+    """The abstract (agents, keys, noise) of `rollout_program` for the seeds of `agents_like` (arrays or shapes)."""
+    agents = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), agents_like)
+    seeds = jax.tree.leaves(agents)[0].shape[0]
+    return agents, jax.eval_shape(lambda: jax.random.split(jax.random.PRNGKey(0), seeds)), \
+        jax.ShapeDtypeStruct((), jnp.float32)
+
+
+def lowered_rollout(env: env_lib.Env, agents_like, episodes: int, poses: bool = False) -> jax.stages.Lowered:
+    """`rollout_program` lowered on abstract inputs from cleared caches: the same program, and so the same
+    persistent-cache entry, in train.py's final evaluation (compiled while its last task trains) and in a later
+    eval.py of the run (a program traced after others shares their cached pieces and comes out different)."""
+    jax.clear_caches()
+    return rollout_program(env, episodes, poses).lower(*rollout_inputs(agents_like))
+
+
+def report_path(run_dir: pathlib.Path, report: dict) -> pathlib.Path:
+    """RUN_DIR/eval_SCENARIO.json, with _shield for a shielded policy and _noiseSTD for a noisy one, so that evals
+    of one run with other settings do not overwrite each other."""
+    shield = "_shield" if report["shield"] else ""
+    noise = f"_noise{report['noise']:g}" if report["noise"] else ""
+    return run_dir / f"eval_{report['scenario']}{shield}{noise}.json"
+
+
 def evaluate(path: str | pathlib.Path, episodes: int = 64, task: int | None = None, seed: int = 0,
              scenario: str = "train", step: int | None = None, video: pathlib.Path | None = None, video_episodes: int = 1,
-             noise: float = 0.0, shield: bool = False) -> dict:
+             noise: float = 0.0, shield: bool = False, program=None) -> dict:
     """The report: per seed and overall statistics of the checkpoint's policies, acting with exploration noise of
     std `noise` (0: the deterministic policy mu(s)), through the shield (`compose.make_env`) where the config or `shield` asks.
     With `video`, the first `video_episodes` of seed 0's evaluated episodes are rendered there (`video.render`: MP4,
-    else a PNG strip), and the report's "video" names the file written."""
+    else a PNG strip), and the report's "video" names the file written. `program`: the rollout compiled ahead of
+    time (`lowered_rollout` of the same env and episodes, without video), as train.py's final evaluation passes it."""
     if not (isinstance(episodes, int) and episodes >= 1):
         raise EvalError(f"--episodes {episodes}: must be an integer >= 1")
     if not 1 <= video_episodes <= episodes:
@@ -210,16 +253,12 @@ def evaluate(path: str | pathlib.Path, episodes: int = 64, task: int | None = No
                         f"(its actor sees {'s_c' if trained_task == 1 else 's_c and s_o'})")
     if shield and task != 2:
         raise EvalError(f"--shield: filters task-2 actions only (the box); this is a task-{task} policy")
-    ecfg = scenario_config(cfg, scenario)
-    if shield:
-        ecfg = dataclasses.replace(ecfg, env=dataclasses.replace(ecfg.env, shield=True))
-    robot = model.load(ecfg.model)
-    env = compose.make_env(robot, ecfg, task)
+    ecfg, robot, env = eval_env(cfg, task, scenario, shield)
     seeds = jax.tree.leaves(agents)[0].shape[0]
     keys = jax.random.split(jax.random.PRNGKey(seed), seeds)
-    run = jax.jit(lambda a, k, n: rollout(a, env, episodes, k, ecfg.env.episode_steps, poses=video is not None,
-                                          noise=n))
-    recs = jax.device_get(run(agents, keys, jnp.float32(noise)))
+    if program is None:
+        program = lowered_rollout(env, agents, episodes, poses=video is not None).compile()
+    recs = jax.device_get(program(agents, keys, jnp.float32(noise)))
     per_seed = [summarize(jax.tree.map(lambda x: x[:, s], recs), ecfg.env.control_period, task)
                 for s in range(seeds)]
     overall = {k: (float(np.mean([p[k] for p in per_seed if p[k] is not None]))

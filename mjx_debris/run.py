@@ -14,8 +14,8 @@ import time
 import jax
 import numpy as np
 
-from mjx_debris import checkpoint, compose, model, sharding, training
-from mjx_debris.compile_ahead import CompileAhead, Interrupt
+from mjx_debris import checkpoint, compose, evaluate, model, sharding, training
+from mjx_debris.compile_ahead import CompileAhead, CompileEvaluation, Interrupt
 from mjx_debris.config import Config, from_dict
 from mjx_debris.progress import Logger, device_peak_gib, epoch_line, to_host
 from mjx_debris.run_folder import RunError, prepare_output
@@ -39,6 +39,33 @@ def matches_saved(saved: dict, cfg: Config) -> bool:
     """Whether a checkpoint's JSON config is `cfg`, the fields added to Config since it was written at their defaults
     (so that a new option, off by default, leaves older runs resumable)."""
     return from_dict(Config, saved) == cfg
+
+
+def final_evaluation(cfg: Config, out: pathlib.Path, step: int, evaluation: CompileEvaluation | None,
+                     started: float) -> dict | None:
+    """eval.py's report of checkpoint `step`, the deterministic policy over cfg.train.final_eval_episodes a seed,
+    written where eval.py writes it, through the program `evaluation` compiled; a resume of a finished run reads it
+    back. Its overall success and collision rates, or None where none is asked for or a signal stops the wait."""
+    episodes = cfg.train.final_eval_episodes
+    if not episodes:
+        return None
+    path = evaluate.report_path(out, {"scenario": "train", "shield": cfg.env.shield, "noise": 0.0})
+    report = json.loads(path.read_text()) if path.exists() else {}
+    if report.get("step") != step or report["overall"]["episodes"] != episodes * cfg.train.seeds:
+        interrupt = Interrupt()
+        try:
+            if evaluation is not None and not evaluation.wait(interrupt, started):
+                print(f"\n{interrupt.name}: final evaluation skipped; run: python eval.py {out}", flush=True)
+                return None
+        finally:
+            interrupt.restore()
+        report = evaluate.evaluate(out, episodes, program=evaluation.get() if evaluation is not None else None)
+        path.write_text(json.dumps(report, indent=2))
+    o = report["overall"]
+    print(f"final policy, deterministic, {episodes} episodes a seed: success {o['success_rate']:.3f}, collisions "
+          f"{o['collision_rate']:.3f} ({path})", flush=True)
+    return {"success_rate": o["success_rate"], "collision_rate": o["collision_rate"], "episodes": o["episodes"],
+            "report": path.name}
 
 
 def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = False) -> dict:
@@ -70,6 +97,11 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
             compiled[t] = CompileAhead(tasks[t], with_init=start is None or start[0] != t, after=compiled.get(t - 1))
     if len(compiled) == 2:
         print("compiling both tasks' programs: task 1's first, then task 2's while task 1 trains", flush=True)
+    evaluation = None
+    if compiled and cfg.train.final_eval_episodes:  # compiled while task 2 trains, for final_evaluation
+        evaluation = CompileEvaluation(lambda: evaluate.lowered_rollout(
+            evaluate.eval_env(cfg, 2)[2], training.abstract_seeds(tasks[2]).agent, cfg.train.final_eval_episodes),
+            after=compiled[max(compiled)])
     try:
         for task_id in (1, 2):
             task = tasks[task_id]
@@ -142,12 +174,13 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     finally:
         interrupt.restore()
         mngr.close()
+    final = final_evaluation(cfg, out, global_epoch, evaluation, started)
     solved = solve_times(cfg, history)
     made = figures(out, cfg, history, solved)
     summary = {"out": str(out), "env_steps": history[-1]["env_steps"],
                "wall_seconds": time.perf_counter() - started,  # since train() began (after a resume: since the resume)
                **{f"task{t}_{k}": final_rate(history, t, k) for t in (1, 2) for k in ("success_rate", "collision_rate")},
                **{f"task{t}_solved": solved[t] for t in (1, 2)},
-               "figures": [str(p) for p in made], "checkpoint": global_epoch}
+               "final_eval": final, "figures": [str(p) for p in made], "checkpoint": global_epoch}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary

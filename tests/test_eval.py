@@ -177,8 +177,7 @@ def test_negative_noise_fails_before_loading(tmp_path):
 
 
 def test_shielded_and_noisy_reports_do_not_overwrite_the_plain_one(tmp_path):
-    names = {eval_cli.default_report(tmp_path, {"scenario": "far_targets", "shield": shield,
-                                                         "noise": noise}).name
+    names = {evaluate.report_path(tmp_path, {"scenario": "far_targets", "shield": shield, "noise": noise}).name
              for shield in (False, True) for noise in (0.0, 0.1)}
     assert names == {"eval_far_targets.json", "eval_far_targets_shield.json", "eval_far_targets_noise0.1.json",
                      "eval_far_targets_shield_noise0.1.json"}

@@ -27,7 +27,8 @@ TINY = dataclasses.replace(  # the same run as TINY in tests/test_run.py: 4 + 2 
     S, model=dataclasses.replace(S.model, integrator="euler"), env=dataclasses.replace(S.env, episode_steps=5),
     replay=dataclasses.replace(S.replay, capacity_per_env=20),
     train=dataclasses.replace(S.train, seeds=1, num_envs=4, task1_episodes=16, task2_episodes=8, checkpoint_every=1,
-                              steps_per_epoch=5, updates_per_epoch=2, batch_size=16, warmup_epochs=1))
+                              steps_per_epoch=5, updates_per_epoch=2, batch_size=16, warmup_epochs=1,
+                              final_eval_episodes=0))  # these runs stop in task 1
 ENOSPC = os.strerror(errno.ENOSPC)  # "No space left on device"
 # What orbax raised when its array write filled a 300 kB tmpfs (tensorstore's error, paths shortened).
 TENSORSTORE_FULL = ValueError('RESOURCE_EXHAUSTED: Error writing "0/0.0" in OCDBT database at local file "ocdbt/": '

@@ -18,7 +18,7 @@ from conftest import ROOT
 TINY = ["--preset", "smoke", "--model.integrator", "euler", "--train.seeds", "1", "--train.num-envs", "4", "--env.episode-steps", "5",
         "--replay.capacity-per-env", "20", "--train.task1-episodes", "16", "--train.task2-episodes", "12",
         "--train.checkpoint-every", "1", "--train.steps-per-epoch", "5", "--train.updates-per-epoch", "2",
-        "--train.batch-size", "16", "--train.warmup-epochs", "1"]
+        "--train.batch-size", "16", "--train.warmup-epochs", "1", "--train.final-eval-episodes", "4"]
 TASK1_EPOCHS = 4  # ceil(16 episodes * 5 steps / (5 steps per epoch * 4 envs))
 EPOCHS = TASK1_EPOCHS + 3  # + ceil(12 * 5 / (5 * 4))
 
@@ -76,6 +76,10 @@ def test_run_writes_every_output(finished_run):
     for name in ("config.json", "metrics.csv", "summary.json", "task1_capture_reward.png",
                  "task2_capture_reward.png", "task2_success.png"):
         assert (out / name).is_file(), name
+    final = json.loads((out / "eval_train.json").read_text())  # eval.py's report of the last checkpoint
+    assert final["step"] == EPOCHS and final["noise"] == 0.0 and final["overall"]["episodes"] == 4
+    assert summary["final_eval"] == {"success_rate": final["overall"]["success_rate"], "episodes": 4,
+                                     "collision_rate": final["overall"]["collision_rate"], "report": "eval_train.json"}
     assert len(metric_lines(out)) == EPOCHS
     assert any((out / "tensorboard").iterdir())
     assert "task 2 epoch" in r.stdout and "steps/s" in r.stdout
@@ -352,11 +356,15 @@ def test_ctrl_c_writes_a_checkpoint_and_prints_the_resume_command(tmp_path, cach
 
 def test_eval_reports_json(finished_run, cache_env, second_clone, tmp_path):
     """One eval.py run, with exploration noise, of the run moved elsewhere, from another clone and working
-    directory; that the noise moves the same starts elsewhere through the same compiled rollout is
-    tests/test_learning.py's (in-process: another eval.py process would trace it all again)."""
+    directory, its rollout the program that train.py compiled for its final evaluation (a persistent-cache hit:
+    the noise is an input); that the noise moves the same starts elsewhere through the same compiled rollout is
+    tests/test_learning.py's."""
     out = moved(finished_run[0], tmp_path / "moved" / "run")
-    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", env=cache_env, clone=second_clone, cwd=tmp_path)
+    r = run("eval.py", str(out), "--episodes", "4", "--noise", "0.1", env=cache_env | {"JAX_LOG_COMPILES": "1"},
+            clone=second_clone, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "cache hit for 'jit_evaluation_rollout'" in r.stderr, r.stderr[-3000:]
+    assert "MISS for 'jit_evaluation_rollout'" not in r.stderr
     last = json.loads(r.stdout.strip().splitlines()[-1])
     assert last["episodes"] == 4 and last["task"] == 2 and last["noise"] == 0.1
     header = next(line for line in r.stdout.splitlines() if "success_rate" in line)
