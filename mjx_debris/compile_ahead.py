@@ -1,5 +1,6 @@
-"""Compiling a task's programs in the background, and a main thread that waits on them and on signals: task 2
-compiles while task 1 trains, and Ctrl-C or SIGTERM stops a run within a second, even while it compiles."""
+"""Compiling programs in the background, and a main thread that waits on them and on signals: task 2 compiles while
+task 1 trains, the final evaluation's rollout while task 2 trains, and Ctrl-C or SIGTERM stops a run within a
+second, even while it compiles."""
 
 from __future__ import annotations
 
@@ -144,7 +145,8 @@ class CompileEvaluation(Background):
     background once `after`, the last task's programs, are compiled: while that task trains."""
 
     def __init__(self, lower: Callable[[], jax.stages.Lowered], after: CompileAhead | None):
-        super().__init__(lambda: self._compile(lower, after), "the final evaluation's rollout (waiting for the last task's programs)")
+        super().__init__(lambda: self._compile(lower, after),
+                         "the final evaluation's rollout (waiting for the last task's programs)")
 
     def _compile(self, lower, after: CompileAhead | None):
         if after is not None:
