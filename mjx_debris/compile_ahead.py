@@ -107,6 +107,7 @@ class CompileAhead(Background):
 
     def __init__(self, task: training.Task, with_init: bool, after: CompileAhead | None = None):
         self.task, self.with_init, self._init = task, with_init, None
+        self.carry_like = None  # the shapes and shardings of the task's carry, once traced
         self.traced = threading.Event()
         super().__init__(lambda: self._compile(after), "waiting for task 1 to trace" if after else "tracing")
 
@@ -116,7 +117,8 @@ class CompileAhead(Background):
                 after.traced.wait()
             self.phase = "tracing"
             jax.clear_caches()
-            lowered = self.task.epoch_fn.lower(training.abstract_seeds(self.task))
+            self.carry_like = training.abstract_seeds(self.task)
+            lowered = self.task.epoch_fn.lower(self.carry_like)
             init = self.task.init_fn.lower(*training.abstract_init_inputs(self.task)) if self.with_init else None
             self.traced.set()
             self.phase = "compiling with XLA"
@@ -141,17 +143,17 @@ class CompileAhead(Background):
 
 
 class CompileEvaluation(Background):
-    """The final evaluation's rollout, lowered by `lower` (`evaluate.lowered_rollout`) and compiled in the
-    background once `after`, the last task's programs, are compiled: while that task trains."""
+    """The final evaluation's rollout, lowered by `lower(after.carry_like)` (`evaluate.lowered_rollout` for the
+    carry's agents) and compiled in the background once `after`, the last task's programs, are compiled: while that
+    task trains."""
 
-    def __init__(self, lower: Callable[[], jax.stages.Lowered], after: CompileAhead | None):
+    def __init__(self, lower: Callable[[training.Carry], jax.stages.Lowered], after: CompileAhead):
         super().__init__(lambda: self._compile(lower, after),
                          "the final evaluation's rollout (waiting for the last task's programs)")
 
-    def _compile(self, lower, after: CompileAhead | None):
-        if after is not None:
-            after._thread.join()
+    def _compile(self, lower, after: CompileAhead):
+        after._thread.join()
         self.phase = "the final evaluation's rollout (tracing)"
-        lowered = lower()
+        lowered = lower(after.carry_like)
         self.phase = "the final evaluation's rollout (compiling with XLA)"
         return lowered.compile()

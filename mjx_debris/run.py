@@ -98,10 +98,9 @@ def train(cfg: Config, out: pathlib.Path, resume: bool = False, force: bool = Fa
     if len(compiled) == 2:
         print("compiling both tasks' programs: task 1's first, then task 2's while task 1 trains", flush=True)
     evaluation = None
-    if compiled and cfg.train.final_eval_episodes:  # compiled while task 2 trains, for final_evaluation
-        evaluation = CompileEvaluation(lambda: evaluate.lowered_rollout(
-            evaluate.eval_env(cfg, 2)[2], training.abstract_seeds(tasks[2]).agent, cfg.train.final_eval_episodes),
-            after=compiled[max(compiled)])
+    if compiled and cfg.train.final_eval_episodes:  # while task 2 trains (it has epochs left if any task has)
+        evaluation = CompileEvaluation(lambda carry_like: evaluate.lowered_rollout(
+            evaluate.eval_env(cfg, 2)[2], carry_like.agent, cfg.train.final_eval_episodes), after=compiled[2])
     try:
         for task_id in (1, 2):
             task = tasks[task_id]
